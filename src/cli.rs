@@ -1,0 +1,222 @@
+//! The command line: `triboflow run | check | resume | systems | report`.
+
+use crate::registry::Registry;
+use crate::run::{RunDir, RunOptions, run, summary_text};
+use crate::scenario::{LoadedScenario, Scenario};
+use crate::simulation::Simulation;
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "triboflow",
+    version,
+    about = "DEM-CFD of triboelectrically charging fluidized beds"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario headless and write its run directory.
+    Run {
+        file: PathBuf,
+        /// Run directory (default runs/<scenario name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Simulated end time [s], overriding the scenario's duration.
+        #[arg(long)]
+        until: Option<f64>,
+        /// Override any scenario value: key.path=value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Worker threads (results are bit-identical for any count).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Replace an existing run directory that holds a checkpoint.
+        #[arg(long)]
+        overwrite: bool,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Validate a scenario without running it.
+    Check {
+        file: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// Continue a stopped or killed run from its checkpoint.
+    Resume {
+        run_dir: PathBuf,
+        /// New simulated end time [s].
+        #[arg(long)]
+        until: Option<f64>,
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// List every registered system with its parameters, defaults and units.
+    Systems,
+    /// Draw the figures and the Markdown summary of one or more runs.
+    Report {
+        run_dirs: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Times [s] of the charge maps and bed pictures (comma separated).
+        #[arg(long, value_delimiter = ',')]
+        times: Option<Vec<f64>>,
+    },
+}
+
+/// Entry point of the `triboflow` binary; a user's crate calls it with its own registry.
+pub fn main_with(registry: Arc<Registry>) -> ExitCode {
+    match dispatch(Cli::parse(), &registry) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Loads a scenario and applies `--set` overrides and `--until`.
+pub fn load_scenario(
+    file: &Path,
+    set: &[String],
+    until: Option<f64>,
+    registry: &Arc<Registry>,
+) -> Result<LoadedScenario> {
+    let mut loaded = Scenario::load(file, registry)?;
+    for s in set {
+        loaded
+            .scenario
+            .set(s, registry)
+            .map_err(anyhow::Error::msg)?;
+    }
+    if let Some(t) = until {
+        loaded.scenario.duration = t;
+    }
+    loaded.validate()?;
+    Ok(loaded)
+}
+
+fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
+    match cli.command {
+        Command::Run {
+            file,
+            out,
+            until,
+            set,
+            threads,
+            overwrite,
+            quiet,
+        } => {
+            let mut loaded = load_scenario(&file, &set, until, registry)?;
+            absolutize_paths(&mut loaded);
+            let dir = out.unwrap_or_else(|| PathBuf::from("runs").join(&loaded.scenario.name));
+            if dir.join("checkpoint.bin").exists() && !overwrite {
+                bail!(
+                    "{} already holds a run (checkpoint.bin): `triboflow resume {}` continues it, --overwrite replaces it",
+                    dir.display(),
+                    dir.display()
+                );
+            }
+            let mut sim = Simulation::new(&loaded)?;
+            execute(&mut sim, &dir, threads, quiet)
+        }
+        Command::Check { file, set } => {
+            let loaded = load_scenario(&file, &set, None, registry)?;
+            let sim = Simulation::new(&loaded)?;
+            let c = sim.clock();
+            println!(
+                "{}: ok — scenario `{}`, {} particles, dt = {:.3e} s, {} steps to {} s, systems: {}",
+                file.display(),
+                loaded.scenario.name,
+                sim.particles().len(),
+                c.dt,
+                (loaded.scenario.duration / c.dt).ceil(),
+                loaded.scenario.duration,
+                loaded
+                    .scenario
+                    .systems
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(" -> ")
+            );
+            Ok(())
+        }
+        Command::Resume {
+            run_dir,
+            until,
+            threads,
+            quiet,
+        } => {
+            let mut sim = resume_simulation(&run_dir, until, registry)?;
+            execute(&mut sim, &run_dir, threads, quiet)
+        }
+        Command::Systems => {
+            print!("{}", registry.describe());
+            Ok(())
+        }
+        Command::Report {
+            run_dirs,
+            out,
+            times,
+        } => {
+            let summary = crate::report::write_report(
+                &run_dirs,
+                &out,
+                &crate::report::ReportOptions { times },
+            )?;
+            println!("{summary:?}");
+            Ok(())
+        }
+    }
+}
+
+/// Rebuilds the simulation of a run directory from its checkpoint.
+pub fn resume_simulation(
+    run_dir: &Path,
+    until: Option<f64>,
+    registry: &Arc<Registry>,
+) -> Result<Simulation> {
+    let ckpt = crate::checkpoint::Checkpoint::read(&run_dir.join("checkpoint.bin"))?;
+    let file = run_dir.join("checkpoint.bin").display().to_string();
+    let mut loaded = Scenario::parse(&ckpt.scenario, &file, run_dir.to_path_buf(), registry)?;
+    if let Some(t) = until {
+        loaded.scenario.duration = t;
+    }
+    Simulation::resume(&loaded, &ckpt.state).context("restoring the checkpoint")
+}
+
+fn execute(sim: &mut Simulation, dir: &Path, threads: Option<usize>, quiet: bool) -> Result<()> {
+    let dir = RunDir::create(dir)?;
+    let mut opts = RunOptions {
+        progress: !quiet && std::io::stderr().is_terminal(),
+        ..RunOptions::default()
+    };
+    if let Some(t) = threads {
+        opts.threads = t.max(1);
+    }
+    let summary = run(sim, &dir, &opts)?;
+    print!("{}", summary_text(sim, &summary));
+    Ok(())
+}
+
+/// Makes the scenario's file paths absolute, so the resolved scenario of a run directory works
+/// from anywhere.
+fn absolutize_paths(loaded: &mut LoadedScenario) {
+    if let crate::scenario::ParticleSource::Csv { path, .. } = &mut loaded.scenario.particles {
+        let resolved = loaded.base_dir.join(&*path);
+        *path = std::fs::canonicalize(&resolved).unwrap_or(resolved);
+    }
+}

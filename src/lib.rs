@@ -1,0 +1,19 @@
+//! # triboflow
+//!
+//! Scenario loading (RON), the system registry, schedule assembly, the run loop, outputs and the
+//! command line. The physics lives in the `triboflow-systems` crate (re-exported as [`systems`]).
+
+pub mod checkpoint;
+pub mod cli;
+pub mod output;
+pub mod plugins;
+pub mod registry;
+pub mod report;
+pub mod run;
+pub mod scenario;
+pub mod simulation;
+
+pub use registry::{Install, ParamDoc, Registry, SystemPlugin};
+pub use scenario::Scenario;
+pub use simulation::Simulation;
+pub use triboflow_systems as systems;

@@ -1,0 +1,3 @@
+fn main() -> std::process::ExitCode {
+    triboflow::cli::main_with(triboflow::Registry::builtin())
+}

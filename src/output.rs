@@ -1,0 +1,223 @@
+//! Files of a run directory. Every file is written atomically: to `NAME.tmp`, then renamed, so a
+//! crash never leaves a half-written file behind.
+//!
+//! - `scenario.ron`: the resolved scenario (after `--set` and `--until`);
+//! - `timeseries.csv`: one row per diagnostics sample, SI units (columns in README.md);
+//! - `snapshots/particles_<STEP>.vtk` (ParaView) and `.csv`, `snapshots/index.csv` (`step,time,file`);
+//! - `final_state.csv`: the particles at the end, readable by `particles: Csv(path: ...)`;
+//! - `checkpoint.bin`: the whole state, for `triboflow resume`.
+
+use crate::simulation::TimeSeries;
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use std::fmt::Write as _;
+use std::path::Path;
+use triboflow_systems::state::{Particles, SpeciesTable};
+
+/// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        use std::io::Write;
+        let mut f =
+            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all().ok();
+    }
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+/// The time series as CSV text (header, then rows; shortest round-trip number format).
+pub fn timeseries_csv(ts: &TimeSeries) -> String {
+    let mut s = ts.header.join(",");
+    s.push('\n');
+    for row in &ts.rows {
+        let cells: Vec<String> = row.iter().map(|v| format!("{v:e}")).collect();
+        s += &cells.join(",");
+        s.push('\n');
+    }
+    s
+}
+
+/// Header of particle CSV files.
+pub const PARTICLE_CSV_HEADER: &str = "id,x,y,z,radius,species,vx,vy,vz,wx,wy,wz,charge";
+
+/// The particles as CSV (`PARTICLE_CSV_HEADER`), numbers exact (round-trip).
+pub fn particles_csv(p: &Particles, species: &SpeciesTable) -> String {
+    let mut s = String::with_capacity(p.len() * 200);
+    s += PARTICLE_CSV_HEADER;
+    s.push('\n');
+    for i in 0..p.len() {
+        let (x, v, w) = (p.position[i], p.velocity[i], p.angular_velocity[i]);
+        let _ = writeln!(
+            s,
+            "{},{:e},{:e},{:e},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+            p.id[i],
+            x.x,
+            x.y,
+            x.z,
+            p.radius[i],
+            species.species[p.species[i] as usize].name,
+            v.x,
+            v.y,
+            v.z,
+            w.x,
+            w.y,
+            w.z,
+            p.charge[i]
+        );
+    }
+    s
+}
+
+/// Reads particles from CSV: `id,x,y,z,radius` required (metres), then optional `species`
+/// (name), `vx,vy,vz`, `wx,wy,wz`, `charge`. Rows without species take `default_species` (or the
+/// first species). Errors name the line.
+pub fn read_particles_csv(
+    path: &Path,
+    species: &SpeciesTable,
+    default_species: Option<&str>,
+) -> Result<Particles> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines().enumerate();
+    let header: Vec<&str> = lines
+        .next()
+        .map(|(_, h)| h.split(',').map(str::trim).collect())
+        .unwrap_or_default();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let need = |c: &str| {
+        col(c).with_context(|| {
+            format!(
+                "{}:1: missing column `{c}` (need id,x,y,z,radius)",
+                path.display()
+            )
+        })
+    };
+    let (id_c, x_c, y_c, z_c, r_c) = (
+        need("id")?,
+        need("x")?,
+        need("y")?,
+        need("z")?,
+        need("radius")?,
+    );
+    let species_index = |name: &str| {
+        species
+            .species
+            .iter()
+            .position(|s| s.name == name)
+            .map(|k| k as u16)
+    };
+    let default_kind = match default_species {
+        Some(n) => species_index(n).with_context(|| format!("unknown species `{n}`"))?,
+        None => 0,
+    };
+    let opt = |c: &str| col(c);
+    let (sp_c, v_c, w_c, q_c) = (
+        opt("species"),
+        [opt("vx"), opt("vy"), opt("vz")],
+        [opt("wx"), opt("wy"), opt("wz")],
+        opt("charge"),
+    );
+    let mut p = Particles::default();
+    for (k, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let num = |c: usize| -> Result<f64> {
+            let cell = cells
+                .get(c)
+                .with_context(|| format!("{}:{}: too few columns", path.display(), k + 1))?;
+            cell.parse::<f64>().with_context(|| {
+                format!(
+                    "{}:{}: `{cell}` is not a number (column `{}`)",
+                    path.display(),
+                    k + 1,
+                    header[c]
+                )
+            })
+        };
+        let vec3 = |cs: [Option<usize>; 3]| -> Result<DVec3> {
+            Ok(match cs {
+                [Some(a), Some(b), Some(c)] => DVec3::new(num(a)?, num(b)?, num(c)?),
+                _ => DVec3::ZERO,
+            })
+        };
+        let kind = match sp_c {
+            Some(c) => {
+                let name = cells.get(c).copied().unwrap_or("");
+                species_index(name).with_context(|| {
+                    format!("{}:{}: unknown species `{name}`", path.display(), k + 1)
+                })?
+            }
+            None => default_kind,
+        };
+        let id = num(id_c)? as u64;
+        let radius = num(r_c)?;
+        if radius <= 0.0 {
+            bail!("{}:{}: radius must be > 0", path.display(), k + 1);
+        }
+        p.push(
+            id,
+            kind,
+            &species.species[kind as usize],
+            radius,
+            DVec3::new(num(x_c)?, num(y_c)?, num(z_c)?),
+        );
+        let i = p.len() - 1;
+        p.velocity[i] = vec3(v_c)?;
+        p.angular_velocity[i] = vec3(w_c)?;
+        if let Some(c) = q_c {
+            p.charge[i] = num(c)?;
+        }
+    }
+    if p.is_empty() {
+        bail!("{}: no particles", path.display());
+    }
+    Ok(p)
+}
+
+/// The particles as a legacy ASCII VTK polydata file (points with radius, velocity, angular
+/// velocity, charge and species as point data): ParaView opens it directly (Glyph filter with
+/// scale by `radius` draws the spheres).
+pub fn particles_vtk(p: &Particles, time: f64) -> String {
+    let n = p.len();
+    let mut s = String::with_capacity(n * 160);
+    let _ = write!(
+        s,
+        "# vtk DataFile Version 3.0\ntriboflow particles t={time:e}\nASCII\nDATASET POLYDATA\nPOINTS {n} double\n"
+    );
+    for x in &p.position {
+        let _ = writeln!(s, "{:e} {:e} {:e}", x.x, x.y, x.z);
+    }
+    let _ = write!(s, "VERTICES {n} {}\n", 2 * n);
+    for i in 0..n {
+        let _ = writeln!(s, "1 {i}");
+    }
+    let _ = write!(s, "POINT_DATA {n}\n");
+    let scalar = |s: &mut String, name: &str, f: &dyn Fn(usize) -> f64| {
+        let _ = write!(s, "SCALARS {name} double 1\nLOOKUP_TABLE default\n");
+        for i in 0..n {
+            let _ = writeln!(s, "{:e}", f(i));
+        }
+    };
+    scalar(&mut s, "radius", &|i| p.radius[i]);
+    scalar(&mut s, "charge", &|i| p.charge[i]);
+    scalar(&mut s, "species", &|i| p.species[i] as f64);
+    scalar(&mut s, "id", &|i| p.id[i] as f64);
+    let vector = |s: &mut String, name: &str, v: &[DVec3]| {
+        let _ = write!(s, "VECTORS {name} double\n");
+        for x in v {
+            let _ = writeln!(s, "{:e} {:e} {:e}", x.x, x.y, x.z);
+        }
+    };
+    vector(&mut s, "velocity", &p.velocity);
+    vector(&mut s, "angular_velocity", &p.angular_velocity);
+    s
+}

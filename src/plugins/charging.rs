@@ -1,0 +1,266 @@
+//! Contact electrification and electrostatics: `condenser_charging`, `coulomb_cutoff`,
+//! `image_force` (SPEC sections 3 and 4; kernels in `triboflow_systems::charging` and
+//! `triboflow_systems::electrostatics`), their observables, and the whole-run benchmark
+//! `contacts_coulomb` on the reference bed.
+
+use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
+use anyhow::{Context, Result, bail};
+use std::path::Path;
+use triboflow_systems::StepSet;
+use triboflow_systems::charging::{self, ChargeLedger, CondenserCharging, condenser_charging};
+use triboflow_systems::electrostatics::{
+    CoulombCutoff, CoulombState, ImageForce, ImageState, coulomb_cutoff, image_force,
+};
+use triboflow_systems::state::{ContactEvents, Particles, SpeciesTable};
+
+/// Registers `condenser_charging`, `coulomb_cutoff` and `image_force`.
+pub fn register(r: &mut Registry) {
+    r.register::<CondenserCharging>()
+        .register::<CoulombCutoff>()
+        .register::<ImageForce>();
+}
+
+impl SystemPlugin for CondenserCharging {
+    const NAME: &'static str = "condenser_charging";
+    const STEP: StepSet = StepSet::ChargeTransfer;
+    const DOC: &'static str = "Condenser-model contact electrification: dq = k_s dS dV moved from i to j, dV = (phi_i - phi_j) - V',\n\
+        V' = (z_pp/eps0)(q_j/A_j - q_i/A_i) particle-particle, V' = -(xi z_pw/eps0) q_i/A_i particle-conducting wall (charge\n\
+        booked to ground); non-conducting walls exchange no charge. Timing per_collision (dS = S_m at contact end) or\n\
+        incremental (dS = area gain). Optional breakdown cap |q|/A <= sigma_max and relaxation q exp(-dt/tau). Must run every step.";
+    const PARAMS: &'static [ParamDoc] = &[
+        ParamDoc {
+            name: "k_s",
+            unit: "C/(m^2 V)",
+            doc: "charge transfer coefficient",
+        },
+        ParamDoc {
+            name: "z_pp",
+            unit: "m",
+            doc: "particle-particle cut-off gap",
+        },
+        ParamDoc {
+            name: "z_pw",
+            unit: "m",
+            doc: "particle-wall cut-off gap",
+        },
+        ParamDoc {
+            name: "xi",
+            unit: "-",
+            doc: "wall factor of the particle-wall induced potential",
+        },
+        ParamDoc {
+            name: "timing",
+            unit: "-",
+            doc: "per_collision (on contact end, dS = S_m) or incremental (on area gains)",
+        },
+        ParamDoc {
+            name: "breakdown",
+            unit: "-",
+            doc: "cap the surface charge density at sigma_max (air breakdown)",
+        },
+        ParamDoc {
+            name: "sigma_max",
+            unit: "C/m^2",
+            doc: "breakdown surface charge density (with breakdown: true)",
+        },
+        ParamDoc {
+            name: "relaxation_time",
+            unit: "s",
+            doc: "charge relaxation time tau (null: none)",
+        },
+    ];
+    const REQUIRES: &'static [&'static str] = &["hertz_mindlin"];
+    fn validate(&self) -> Result<(), String> {
+        CondenserCharging::validate(self)
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        if ctx.every() != 1 {
+            bail!(
+                "condenser_charging must run on every step (every: 1): the contact events of a step are not kept"
+            );
+        }
+        self.enable_events(&mut ctx.world.resource_mut::<ContactEvents>());
+        ctx.world.insert_resource(self.clone());
+        ctx.world.insert_resource(ChargeLedger::default());
+        ctx.persist::<ChargeLedger>("charge_ledger");
+        ctx.add_system(condenser_charging);
+        add_charge_observables(ctx, self.breakdown || self.relaxation_time.is_some());
+        Ok(())
+    }
+}
+
+/// Columns `positive_charge`, `negative_charge`, `net_charge`, `charge_to_ground` [C] (with
+/// `net_charge + charge_to_ground` conserved: `charge_to_ground` is everything that left the
+/// particles, i.e. also breakdown and relaxation losses, which `charge_dissipated` shows alone
+/// when they are on), and `mean_charge_<species>` [C] per species.
+fn add_charge_observables(ctx: &mut Install, dissipation: bool) {
+    ctx.add_observable("positive_charge", |w| {
+        charging::positive_charge(w.resource::<Particles>())
+    });
+    ctx.add_observable("negative_charge", |w| {
+        charging::negative_charge(w.resource::<Particles>())
+    });
+    ctx.add_observable("net_charge", |w| {
+        charging::net_charge(w.resource::<Particles>())
+    });
+    ctx.add_observable("charge_to_ground", |w| w.resource::<ChargeLedger>().total());
+    if dissipation {
+        ctx.add_observable("charge_dissipated", |w| {
+            w.resource::<ChargeLedger>().dissipated
+        });
+    }
+    let names: Vec<String> = ctx
+        .world
+        .resource::<SpeciesTable>()
+        .species
+        .iter()
+        .map(|s| s.name.clone())
+        .collect();
+    for (k, name) in names.into_iter().enumerate() {
+        ctx.add_observable(format!("mean_charge_{name}"), move |w| {
+            charging::mean_charge(w.resource::<Particles>(), k as u16)
+        });
+    }
+}
+
+/// Largest particle radius of the species table [m].
+fn max_radius(ctx: &Install) -> f64 {
+    ctx.world
+        .resource::<SpeciesTable>()
+        .species
+        .iter()
+        .map(|s| s.radius)
+        .fold(0.0, f64::max)
+}
+
+impl SystemPlugin for CoulombCutoff {
+    const NAME: &'static str = "coulomb_cutoff";
+    const STEP: StepSet = StepSet::Electrostatics;
+    const DOC: &'static str = "Coulomb forces between point charges at the particle centres, F_ij = q_i q_j/(4 pi eps0 r^2) n_ij (force on j,\n\
+        repulsive for like charges), direct truncation at r < r_c; own half Verlet list with skin over a cell grid.\n\
+        Multi-rate: with `every: k` the forces are recomputed every k steps and the stored force is applied on every step.";
+    const PARAMS: &'static [ParamDoc] = &[
+        ParamDoc {
+            name: "cutoff",
+            unit: "-/m",
+            doc: "Radii(k): r_c = k x the largest particle radius (default Radii(10.0)); Absolute(r_c in m)",
+        },
+        ParamDoc {
+            name: "skin_fraction",
+            unit: "-",
+            doc: "Verlet skin of the Coulomb list as a fraction of r_c",
+        },
+    ];
+    fn validate(&self) -> Result<(), String> {
+        CoulombCutoff::validate(self)
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        let rc = self.cutoff.resolve(max_radius(ctx));
+        ctx.world
+            .insert_resource(CoulombState::new(rc, self.skin_fraction * rc, ctx.every()));
+        ctx.persist::<CoulombState>("coulomb_state");
+        ctx.add_system_each_step(coulomb_cutoff);
+        Ok(())
+    }
+}
+
+impl SystemPlugin for ImageForce {
+    const NAME: &'static str = "image_force";
+    const STEP: StepSet = StepSet::Electrostatics;
+    const DOC: &'static str = "Image force of every conducting wall on a charged particle at centre-to-wall distance s < r_c:\n\
+        |F| = q^2/(4 pi eps0 (2 s)^2) towards the wall. Multi-rate like coulomb_cutoff (`every: k`).";
+    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
+        name: "cutoff",
+        unit: "-/m",
+        doc: "Radii(k) (default Radii(10.0)) or Absolute(m): cut-off on s",
+    }];
+    fn validate(&self) -> Result<(), String> {
+        ImageForce::validate(self)
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        let rc = self.cutoff.resolve(max_radius(ctx));
+        ctx.world.insert_resource(ImageState::new(rc, ctx.every()));
+        ctx.persist::<ImageState>("image_state");
+        ctx.add_system_each_step(image_force);
+        Ok(())
+    }
+}
+
+/// The `contacts_coulomb` benchmark scenario on the reference bed `bed_csv`: what
+/// `/work/shared/bench/lammps/in.coulomb` runs (Hertz + Mindlin, restitution 0.9 Tsuji, side walls
+/// and floor of the particle material, gravity, dt = 3.4e-8 s, Coulomb with a 500 um direct
+/// cut-off), with the Coulomb update period `every`.
+pub fn bench_scenario(bed_csv: &Path, every: u64) -> String {
+    format!(
+        r#"Scenario(
+    version: 1, name: "bench_contacts_coulomb", dimension: Quasi2d,
+    column: (width: 4e-3, height: 32e-3, depth: 1e-4),
+    materials: [(name: "particle", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3)],
+    species: [(name: "bed", material: "particle", radius: 5e-5)],
+    walls: [(side: Left, material: "particle"), (side: Right, material: "particle"), (side: Bottom, material: "particle")],
+    particles: Csv(path: "{}", species: Some("bed")),
+    time_step: Fixed(3.4e-8),
+    duration: 1.0,
+    systems: [
+        (name: "neighbour_grid", params: (skin: Some(1e-5))),
+        (name: "hertz_mindlin", params: (restitution: Some(0.9))),
+        (name: "coulomb_cutoff", every: {every}, params: (cutoff: Absolute(500e-6))),
+        (name: "gravity"),
+        (name: "integration"),
+    ],
+)"#,
+        bed_csv.display()
+    )
+}
+
+/// Builds the benchmark simulation with charges +1e-12 C on odd ids and -1e-12 C on even ids.
+pub fn bench_simulation(bed_csv: &Path, every: u64) -> Result<crate::Simulation> {
+    let registry = Registry::builtin();
+    let text = bench_scenario(bed_csv, every);
+    let loaded = crate::Scenario::parse(
+        &text,
+        "bench_contacts_coulomb",
+        std::path::PathBuf::new(),
+        &registry,
+    )?;
+    let mut sim =
+        crate::Simulation::new(&loaded).context("building the contacts_coulomb benchmark")?;
+    let mut p = sim.world.resource_mut::<Particles>();
+    for k in 0..p.len() {
+        p.charge[k] = if p.id[k] % 2 == 1 { 1e-12 } else { -1e-12 };
+    }
+    Ok(sim)
+}
+
+/// Whole-run benchmark: `steps` DEM steps of contacts + Coulomb (k = `every`) on the reference bed
+/// with `threads` worker threads (after 200 warm-up steps); returns particle-steps per second.
+/// Prints nothing: [`bench_line`] formats the result.
+pub fn bench_contacts_coulomb(
+    bed_csv: &Path,
+    steps: u64,
+    threads: usize,
+    every: u64,
+) -> Result<f64> {
+    let mut sim = bench_simulation(bed_csv, every)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    let n = sim.particles().len() as f64;
+    Ok(pool.install(|| {
+        for _ in 0..200 {
+            sim.step();
+        }
+        let started = std::time::Instant::now();
+        for _ in 0..steps {
+            sim.step();
+        }
+        steps as f64 * n / started.elapsed().as_secs_f64()
+    }))
+}
+
+/// `bench=contacts_coulomb threads=T particle_steps_per_s=X` (the format of the bench script).
+pub fn bench_line(threads: usize, particle_steps_per_s: f64) -> String {
+    format!(
+        "bench=contacts_coulomb threads={threads} particle_steps_per_s={particle_steps_per_s:.4e}"
+    )
+}

@@ -1,0 +1,218 @@
+//! Core DEM systems: neighbour search, Hertz-Mindlin contacts, gravity, integration, diagnostics.
+
+use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
+use crate::simulation::{Observable, Observables, sample};
+use anyhow::Result;
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+use triboflow_systems::StepSet;
+use triboflow_systems::contact::{
+    ContactModel, HertzMindlinParams, WallContactHistory, hertz_mindlin,
+};
+use triboflow_systems::diagnostics as diag;
+use triboflow_systems::integrate::leapfrog;
+use triboflow_systems::neighbour::{NeighbourList, neighbour_grid};
+use triboflow_systems::state::*;
+
+pub fn register(r: &mut Registry) {
+    r.register::<NeighbourGrid>()
+        .register::<HertzMindlinParams>()
+        .register::<GravityParams>()
+        .register::<Integration>()
+        .register::<Diagnostics>();
+}
+
+/// Columns every run samples (after `time`).
+pub fn add_core_observables(world: &mut World) {
+    let cols: Vec<Observable> = vec![
+        Observable::value("kinetic_energy", |w| {
+            diag::kinetic_energy(w.resource::<Particles>())
+        }),
+        Observable::value("max_speed", |w| diag::max_speed(w.resource::<Particles>())),
+        Observable::value("coordination_number", |w| {
+            diag::coordination_number(w.resource::<ContactStats>(), w.resource::<Particles>())
+        }),
+        Observable::value("collisions", |w| {
+            w.resource::<ContactStats>().particle_collisions as f64
+        }),
+        Observable::rate("collision_rate", "collisions"),
+        Observable::value("wall_collisions", |w| {
+            w.resource::<ContactStats>().wall_collisions as f64
+        }),
+        Observable::value("granular_temperature", |w| {
+            diag::granular_temperature(w.resource::<Particles>(), w.resource::<Column>().dimension)
+        }),
+        Observable::value("bed_height", |w| {
+            diag::bed_height(w.resource::<Particles>())
+        }),
+    ];
+    world.resource_mut::<Observables>().0.extend(cols);
+}
+
+/// `neighbour_grid` parameters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NeighbourGrid {
+    /// Verlet skin [m]; default 0.1 of the smallest particle diameter.
+    pub skin: Option<f64>,
+}
+
+impl SystemPlugin for NeighbourGrid {
+    const NAME: &'static str = "neighbour_grid";
+    const STEP: StepSet = StepSet::NeighbourGrid;
+    const DOC: &'static str = "Cell grid (cells of 2 R_max + skin) and half Verlet list of pairs closer than R_i + R_j + skin,\n\
+        rebuilt when a particle moved more than skin/2 since the last build; carries the contact history.";
+    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
+        name: "skin",
+        unit: "m",
+        doc: "Verlet skin (null: 0.1 x smallest diameter)",
+    }];
+    fn validate(&self) -> Result<(), String> {
+        match self.skin {
+            Some(s) if s <= 0.0 => Err(format!("skin must be > 0 [m], got {s}")),
+            _ => Ok(()),
+        }
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        let p = ctx.world.resource::<Particles>();
+        let r_min = p.radius.iter().cloned().fold(f64::INFINITY, f64::min);
+        let skin = self
+            .skin
+            .unwrap_or(0.2 * if r_min.is_finite() { r_min } else { 0.0 });
+        let mut list = NeighbourList::new(skin);
+        list.rebuild(p);
+        ctx.world.insert_resource(list);
+        ctx.add_system(neighbour_grid);
+        Ok(())
+    }
+}
+
+impl SystemPlugin for HertzMindlinParams {
+    const NAME: &'static str = "hertz_mindlin";
+    const STEP: StepSet = StepSet::ContactForces;
+    const DOC: &'static str = "Hertz normal force F_n = (4/3) E* sqrt(R*) delta^1.5 (optional Tsuji damping from a restitution e),\n\
+        Mindlin-Deresiewicz incremental tangential spring k_t = 8 G* a capped at mu F_n; particle-particle and particle-wall.";
+    const PARAMS: &'static [ParamDoc] = &[
+        ParamDoc {
+            name: "restitution",
+            unit: "-",
+            doc: "coefficient of restitution for Tsuji damping (null: elastic)",
+        },
+        ParamDoc {
+            name: "tangential_damping_ratio",
+            unit: "-",
+            doc: "eta_t / eta_n (only with a restitution)",
+        },
+    ];
+    const REQUIRES: &'static [&'static str] = &["neighbour_grid"];
+    fn validate(&self) -> Result<(), String> {
+        if let Some(e) = self.restitution {
+            if !(e > 0.0 && e <= 1.0) {
+                return Err(format!("restitution must be in (0, 1], got {e}"));
+            }
+        }
+        if self.tangential_damping_ratio < 0.0 {
+            return Err("tangential_damping_ratio must be >= 0".into());
+        }
+        Ok(())
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        let model = ContactModel::new(
+            self,
+            ctx.world.resource::<SpeciesTable>(),
+            ctx.world.resource::<Walls>(),
+        );
+        let n = ctx.world.resource::<Particles>().len() * model.wall_count;
+        ctx.world.insert_resource(model);
+        ctx.world
+            .insert_resource(WallContactHistory(vec![Default::default(); n]));
+        ctx.persist::<WallContactHistory>("wall_contact_history");
+        ctx.add_system(hertz_mindlin);
+        Ok(())
+    }
+}
+
+/// `gravity` parameters.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GravityParams {
+    /// Acceleration g [m/s^2].
+    pub acceleration: (f64, f64, f64),
+}
+
+impl Default for GravityParams {
+    fn default() -> Self {
+        GravityParams {
+            acceleration: (0.0, -9.81, 0.0),
+        }
+    }
+}
+
+impl SystemPlugin for GravityParams {
+    const NAME: &'static str = "gravity";
+    const STEP: StepSet = StepSet::BodyForces;
+    const DOC: &'static str = "Uniform gravity: body acceleration g applied by the integrator (F = m g, no per-step pass).";
+    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
+        name: "acceleration",
+        unit: "m/s^2",
+        doc: "g vector",
+    }];
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        ctx.world
+            .insert_resource(Gravity(DVec3::from(self.acceleration)));
+        Ok(())
+    }
+}
+
+/// `integration` parameters (none).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Integration {}
+
+impl SystemPlugin for Integration {
+    const NAME: &'static str = "integration";
+    const STEP: StepSet = StepSet::Integration;
+    const DOC: &'static str = "Leapfrog (velocity Verlet): v += dt (F/m + g), x += dt v, omega += dt T/I; quasi-2D constraint; resets forces.";
+    const PARAMS: &'static [ParamDoc] = &[];
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        if ctx.every() != 1 {
+            anyhow::bail!("integration must run on every step (every: 1)");
+        }
+        ctx.add_system(leapfrog);
+        Ok(())
+    }
+}
+
+/// `diagnostics` parameters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Diagnostics {
+    /// Sampling interval [s] of simulated time; overrides `every` when set.
+    pub interval: Option<f64>,
+}
+
+impl SystemPlugin for Diagnostics {
+    const NAME: &'static str = "diagnostics";
+    const STEP: StepSet = StepSet::Diagnostics;
+    const DOC: &'static str = "Samples one row of timeseries.csv (every observable of the run) and refreshes the entity mirror.";
+    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
+        name: "interval",
+        unit: "s",
+        doc: "sampling interval (null: the entry's `every` steps)",
+    }];
+    fn validate(&self) -> Result<(), String> {
+        match self.interval {
+            Some(i) if i <= 0.0 => Err(format!("interval must be > 0 [s], got {i}")),
+            _ => Ok(()),
+        }
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        let k = match self.interval {
+            Some(interval) => ((interval / ctx.world.resource::<Clock>().dt).round() as u64).max(1),
+            None => ctx.every(),
+        };
+        ctx.add_system_each_step(sample.run_if(move |c: Res<Clock>| (c.step + 1) % k == 0));
+        Ok(())
+    }
+}

@@ -1,0 +1,267 @@
+//! The system registry: every physical effect a scenario can list, by name, with its typed
+//! parameters. A plug-in is its parameter struct implementing [`SystemPlugin`]; the registry
+//! deserialises it straight from the scenario file (so a wrong parameter is reported at its line
+//! and column) and installs it into the world and the step schedule.
+
+use crate::simulation::{MirrorSync, Observable, Observables, Persisted};
+use anyhow::Result;
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleConfigs};
+use bevy_ecs::system::ScheduleSystem;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::any::Any;
+use std::fmt::Debug;
+use std::sync::Arc;
+use triboflow_systems::StepSet;
+use triboflow_systems::state::Clock;
+
+/// Documentation of one parameter: name, unit, meaning.
+#[derive(Clone, Copy, Debug)]
+pub struct ParamDoc {
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub doc: &'static str,
+}
+
+/// A system that a scenario can list. The implementing type is the system's parameter struct
+/// (`#[serde(default, deny_unknown_fields)]`), written in a scenario as
+/// `(name: "NAME", every: k, params: (...))`.
+pub trait SystemPlugin:
+    Serialize + DeserializeOwned + Default + Clone + Debug + Send + Sync + 'static
+{
+    /// Name in scenario files.
+    const NAME: &'static str;
+    /// Phase of the step the system runs in.
+    const STEP: StepSet;
+    /// What it does, with the equation.
+    const DOC: &'static str;
+    /// One entry per parameter field.
+    const PARAMS: &'static [ParamDoc];
+    /// Systems that must be listed in the same scenario.
+    const REQUIRES: &'static [&'static str] = &[];
+    /// Range checks; the message names the parameter and what was expected.
+    fn validate(&self) -> Result<(), String> {
+        Ok(())
+    }
+    /// Inserts the system's resources and adds its systems to the schedule.
+    fn install(&self, ctx: &mut Install) -> Result<()>;
+}
+
+/// A scenario's system entry, type-erased.
+pub trait DynPlugin: erased_serde::Serialize + Debug + Send + Sync {
+    fn name(&self) -> &'static str;
+    fn step(&self) -> StepSet;
+    fn requires(&self) -> &'static [&'static str];
+    fn install(&self, ctx: &mut Install) -> Result<()>;
+    fn clone_box(&self) -> Box<dyn DynPlugin>;
+    fn as_any(&self) -> &dyn Any;
+}
+
+erased_serde::serialize_trait_object!(DynPlugin);
+
+impl<P: SystemPlugin> DynPlugin for P {
+    fn name(&self) -> &'static str {
+        P::NAME
+    }
+    fn step(&self) -> StepSet {
+        P::STEP
+    }
+    fn requires(&self) -> &'static [&'static str] {
+        P::REQUIRES
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        SystemPlugin::install(self, ctx)
+    }
+    fn clone_box(&self) -> Box<dyn DynPlugin> {
+        Box::new(self.clone())
+    }
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+}
+
+impl Clone for Box<dyn DynPlugin> {
+    fn clone(&self) -> Self {
+        self.clone_box()
+    }
+}
+
+type ParseFn =
+    fn(&mut dyn erased_serde::Deserializer) -> Result<Box<dyn DynPlugin>, erased_serde::Error>;
+
+/// One registered system.
+#[derive(Clone)]
+pub struct RegistryEntry {
+    pub name: &'static str,
+    pub step: StepSet,
+    pub doc: &'static str,
+    pub params: &'static [ParamDoc],
+    pub requires: &'static [&'static str],
+    pub parse: ParseFn,
+    pub default: fn() -> Box<dyn DynPlugin>,
+}
+
+/// The systems a scenario may list.
+#[derive(Clone, Default)]
+pub struct Registry {
+    entries: Vec<RegistryEntry>,
+}
+
+impl Registry {
+    /// The systems that ship with triboflow, shared.
+    pub fn builtin() -> Arc<Registry> {
+        Arc::new(Self::with_builtin())
+    }
+
+    /// The systems that ship with triboflow, to extend with [`Registry::register`].
+    pub fn with_builtin() -> Registry {
+        let mut r = Registry::default();
+        crate::plugins::register_builtin(&mut r);
+        r
+    }
+
+    /// Registers `P` under `P::NAME` (replacing a system of the same name).
+    pub fn register<P: SystemPlugin>(&mut self) -> &mut Self {
+        fn parse<P: SystemPlugin>(
+            d: &mut dyn erased_serde::Deserializer,
+        ) -> Result<Box<dyn DynPlugin>, erased_serde::Error> {
+            let p: P = erased_serde::deserialize(d)?;
+            p.validate().map_err(|m| {
+                <erased_serde::Error as serde::de::Error>::custom(format!("{}: {m}", P::NAME))
+            })?;
+            Ok(Box::new(p))
+        }
+        fn default<P: SystemPlugin>() -> Box<dyn DynPlugin> {
+            Box::new(P::default())
+        }
+        self.entries.retain(|e| e.name != P::NAME);
+        self.entries.push(RegistryEntry {
+            name: P::NAME,
+            step: P::STEP,
+            doc: P::DOC,
+            params: P::PARAMS,
+            requires: P::REQUIRES,
+            parse: parse::<P>,
+            default: default::<P>,
+        });
+        self
+    }
+
+    pub fn get(&self, name: &str) -> Option<&RegistryEntry> {
+        self.entries.iter().find(|e| e.name == name)
+    }
+
+    pub fn entries(&self) -> &[RegistryEntry] {
+        &self.entries
+    }
+
+    pub fn names(&self) -> Vec<&'static str> {
+        self.entries.iter().map(|e| e.name).collect()
+    }
+
+    /// Human-readable list of every system with its parameters, defaults and units.
+    pub fn describe(&self) -> String {
+        let mut out = String::new();
+        let mut entries: Vec<_> = self.entries.iter().collect();
+        entries.sort_by_key(|e| (e.step, e.name));
+        for e in entries {
+            out += &format!("{}  [{}]\n", e.name, e.step.label());
+            for line in e.doc.lines() {
+                out += &format!("    {}\n", line.trim());
+            }
+            if !e.requires.is_empty() {
+                out += &format!("    requires: {}\n", e.requires.join(", "));
+            }
+            let defaults = serde_json::to_value(&*(e.default)()).unwrap_or_default();
+            for p in e.params {
+                let d = defaults
+                    .get(p.name)
+                    .map(|v| v.to_string())
+                    .unwrap_or_else(|| "-".into());
+                out += &format!(
+                    "    {:<28} default {:<14} [{}]  {}\n",
+                    p.name, d, p.unit, p.doc
+                );
+            }
+            out += "\n";
+        }
+        out
+    }
+}
+
+/// Run condition: true on every `k`-th DEM step.
+pub fn every_k_steps(k: u64) -> impl FnMut(Res<Clock>) -> bool + Clone {
+    move |clock: Res<Clock>| clock.step % k == 0
+}
+
+/// What a plug-in's `install` gets: the world and its place in the step schedule.
+pub struct Install<'a> {
+    pub world: &'a mut World,
+    pub(crate) schedule: &'a mut Schedule,
+    pub(crate) slot: crate::simulation::Slot,
+    pub(crate) every: u64,
+}
+
+impl Install<'_> {
+    /// The entry's period in DEM steps.
+    pub fn every(&self) -> u64 {
+        self.every
+    }
+
+    /// Adds `system` in this entry's slot, running every `every` steps.
+    pub fn add_system<M>(&mut self, system: impl IntoScheduleConfigs<ScheduleSystem, M>) {
+        let configs: ScheduleConfigs<ScheduleSystem> = system.into_configs().in_set(self.slot);
+        if self.every > 1 {
+            self.schedule
+                .add_systems(configs.run_if(every_k_steps(self.every)));
+        } else {
+            self.schedule.add_systems(configs);
+        }
+    }
+
+    /// Adds a system written over ECS components (e.g. `Query<(&Charge, &mut Force)>`), running
+    /// every `every` steps: the particle components are refreshed from the arrays before it, and
+    /// its `Force`/`Torque` are copied back after it. Costs a gather and a scatter per run; the
+    /// array resources (`ResMut<Particles>`) are the fast path.
+    pub fn add_component_system<M>(&mut self, system: impl IntoScheduleConfigs<ScheduleSystem, M>) {
+        use triboflow_systems::components::{apply_component_forces, sync_particle_components};
+        self.add_system((sync_particle_components, system, apply_component_forces).chain());
+    }
+
+    /// Adds `system` in this entry's slot, running on every step.
+    pub fn add_system_each_step<M>(&mut self, system: impl IntoScheduleConfigs<ScheduleSystem, M>) {
+        self.schedule
+            .add_systems(system.into_configs().in_set(self.slot));
+    }
+
+    /// Adds a column to timeseries.csv, evaluated at every diagnostics sample.
+    pub fn add_observable(
+        &mut self,
+        column: impl Into<String>,
+        f: impl Fn(&World) -> f64 + Send + Sync + 'static,
+    ) {
+        self.world
+            .resource_mut::<Observables>()
+            .0
+            .push(Observable::value(column, f));
+    }
+
+    /// Adds a column holding the rate of change d(column)/dt of an earlier column.
+    pub fn add_rate_observable(&mut self, column: impl Into<String>, of: impl Into<String>) {
+        self.world
+            .resource_mut::<Observables>()
+            .0
+            .push(Observable::rate(column, of));
+    }
+
+    /// Declares a resource that checkpoints must carry.
+    pub fn persist<R: Resource + Serialize + DeserializeOwned>(&mut self, name: &'static str) {
+        self.world.resource_mut::<Persisted>().add::<R>(name);
+    }
+
+    /// Registers a function that refreshes entity components from dense state at each sample.
+    pub fn add_mirror_sync(&mut self, f: fn(&mut World)) {
+        self.world.resource_mut::<MirrorSync>().0.push(f);
+    }
+}

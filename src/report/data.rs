@@ -1,0 +1,363 @@
+//! Reading a run directory: `scenario.ron` (name and column size), `timeseries.csv`,
+//! particle snapshots and charge-density maps, with their `index.csv` times.
+//!
+//! Absent files are `None` / empty; a present but malformed file is an error naming the file
+//! and, for a bad cell, its line.
+
+use anyhow::{Context, Result, bail};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// A comma-separated file: its header and its data rows with their 1-based line numbers.
+pub(super) struct Csv {
+    path: PathBuf,
+    header: Vec<String>,
+    rows: Vec<(usize, Vec<String>)>,
+}
+
+impl Csv {
+    /// Reads `path`; `Ok(None)` if the file does not exist. Blank lines are skipped; a row
+    /// with a different number of fields than the header is an error.
+    pub(super) fn read(path: &Path) -> Result<Option<Csv>> {
+        let text = match std::fs::read_to_string(path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        };
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .map(|(i, line)| (i + 1, line.trim()))
+            .filter(|(_, line)| !line.is_empty());
+        let Some((_, header)) = lines.next() else {
+            bail!("{}: empty file, expected a header row", path.display());
+        };
+        let header: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
+        let mut rows = Vec::new();
+        for (line_no, line) in lines {
+            let fields: Vec<String> = line.split(',').map(|s| s.trim().to_string()).collect();
+            if fields.len() != header.len() {
+                bail!(
+                    "{}:{line_no}: expected {} fields, found {}",
+                    path.display(),
+                    header.len(),
+                    fields.len()
+                );
+            }
+            rows.push((line_no, fields));
+        }
+        Ok(Some(Csv {
+            path: path.to_path_buf(),
+            header,
+            rows,
+        }))
+    }
+
+    pub(super) fn columns(&self) -> &[String] {
+        &self.header
+    }
+
+    /// The column `name` parsed as numbers; `Ok(None)` if there is no such column.
+    pub(super) fn numeric(&self, name: &str) -> Result<Option<Vec<f64>>> {
+        let Some(col) = self.header.iter().position(|h| h == name) else {
+            return Ok(None);
+        };
+        self.rows
+            .iter()
+            .map(|(line_no, fields)| {
+                fields[col].parse::<f64>().map_err(|_| {
+                    anyhow::anyhow!(
+                        "{}:{line_no}: column `{name}`: `{}` is not a number",
+                        self.path.display(),
+                        fields[col]
+                    )
+                })
+            })
+            .collect::<Result<Vec<f64>>>()
+            .map(Some)
+    }
+
+    /// Like [`Csv::numeric`], but a missing column is an error.
+    fn required(&self, name: &str) -> Result<Vec<f64>> {
+        self.numeric(name)?
+            .with_context(|| format!("{}: missing column `{name}`", self.path.display()))
+    }
+}
+
+/// What `scenario.ron` tells the report: the scenario name and the column size.
+pub(super) struct Scenario {
+    pub name: Option<String>,
+    /// Column width (x) and height (y) [m].
+    pub column: Option<(f64, f64)>,
+}
+
+/// Reads `name` and `column: (width, height)` from `scenario.ron` without a full RON parse;
+/// anything not found is `None`.
+pub(super) fn read_scenario(run_dir: &Path) -> Scenario {
+    let Ok(text) = std::fs::read_to_string(run_dir.join("scenario.ron")) else {
+        return Scenario {
+            name: None,
+            column: None,
+        };
+    };
+    let name = field(&text, "name").and_then(|v| {
+        let rest = v.strip_prefix('"')?;
+        Some(rest[..rest.find('"')?].to_string())
+    });
+    let column = field(&text, "column").and_then(|col| {
+        let col = &col[col.find('(')?..];
+        Some((
+            number(field(col, "width")?)?,
+            number(field(col, "height")?)?,
+        ))
+    });
+    Scenario { name, column }
+}
+
+/// The text after `key:` where `key` is a field of the outermost `( ... )` of `text`
+/// (nesting depth 1), skipping strings, `//` comments and `#![...]` attribute lines.
+fn field<'a>(text: &'a str, key: &str) -> Option<&'a str> {
+    let bytes = text.as_bytes();
+    let mut depth = 0usize;
+    let mut i = 0;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'"' => {
+                i += 1;
+                while i < bytes.len() && bytes[i] != b'"' {
+                    i += if bytes[i] == b'\\' { 2 } else { 1 };
+                }
+            }
+            _ if bytes[i..].starts_with(b"//") || bytes[i..].starts_with(b"#!") => {
+                while i < bytes.len() && bytes[i] != b'\n' {
+                    i += 1;
+                }
+            }
+            b'(' | b'[' | b'{' => depth += 1,
+            b')' | b']' | b'}' => {
+                if depth == 1 {
+                    return None;
+                }
+                depth = depth.saturating_sub(1);
+            }
+            _ if depth == 1
+                && bytes[i..].starts_with(key.as_bytes())
+                && (i == 0 || !is_ident(bytes[i - 1])) =>
+            {
+                let rest = text[i + key.len()..].trim_start();
+                if let Some(value) = rest.strip_prefix(':') {
+                    return Some(value.trim_start());
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    None
+}
+
+fn is_ident(b: u8) -> bool {
+    b.is_ascii_alphanumeric() || b == b'_'
+}
+
+/// The number at the start of `text` (up to the next `,`, `)` or whitespace).
+fn number(text: &str) -> Option<f64> {
+    let end = text
+        .find(|c: char| c == ',' || c == ')' || c.is_whitespace())
+        .unwrap_or(text.len());
+    text[..end].parse().ok()
+}
+
+/// The time series of a run: each column of `timeseries.csv` by name.
+pub(super) struct TimeSeries {
+    pub columns: HashMap<String, Vec<f64>>,
+}
+
+impl TimeSeries {
+    /// Reads `timeseries.csv`; `Ok(None)` if absent, an error naming file and line for a
+    /// non-numeric cell.
+    pub(super) fn read(path: &Path) -> Result<Option<TimeSeries>> {
+        let Some(csv) = Csv::read(path)? else {
+            return Ok(None);
+        };
+        let mut columns = HashMap::new();
+        for name in csv.columns() {
+            columns.insert(name.clone(), csv.required(name)?);
+        }
+        Ok(Some(TimeSeries { columns }))
+    }
+
+    /// (time, value) pairs of column `name`, without non-finite values; `None` if the run has
+    /// no `time` or no `name` column.
+    pub(super) fn points(&self, name: &str) -> Option<Vec<(f64, f64)>> {
+        let time = self.columns.get("time")?;
+        let values = self.columns.get(name)?;
+        Some(
+            time.iter()
+                .zip(values)
+                .filter(|(t, v)| t.is_finite() && v.is_finite())
+                .map(|(&t, &v)| (t, v))
+                .collect(),
+        )
+    }
+
+    /// The last value of column `name`, if the column exists and has rows.
+    pub(super) fn last(&self, name: &str) -> Option<f64> {
+        self.columns.get(name)?.last().copied()
+    }
+}
+
+/// One output file of a sequence (`<prefix>_<STEP>.csv`), with its time from `index.csv`.
+#[derive(Clone)]
+pub(super) struct Frame {
+    pub step: u64,
+    /// [s]; `None` if `index.csv` is absent or does not list the step.
+    pub time: Option<f64>,
+    pub path: PathBuf,
+}
+
+/// The files `<dir>/<prefix>_<digits>.csv`, sorted by step; empty if `dir` does not exist.
+pub(super) fn frames(dir: &Path, prefix: &str) -> Result<Vec<Frame>> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(Vec::new());
+    };
+    let times: HashMap<u64, f64> = match Csv::read(&dir.join("index.csv"))? {
+        Some(index) => {
+            let steps = index.required("step")?;
+            let times = index.required("time")?;
+            steps.into_iter().map(|s| s as u64).zip(times).collect()
+        }
+        None => HashMap::new(),
+    };
+    let mut frames = Vec::new();
+    for entry in entries {
+        let path = entry?.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+            continue;
+        };
+        let step = name
+            .strip_prefix(prefix)
+            .and_then(|s| s.strip_prefix('_'))
+            .and_then(|s| s.strip_suffix(".csv"))
+            .filter(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()))
+            .and_then(|s| s.parse::<u64>().ok());
+        if let Some(step) = step {
+            frames.push(Frame {
+                step,
+                time: times.get(&step).copied(),
+                path,
+            });
+        }
+    }
+    frames.sort_by_key(|f| f.step);
+    Ok(frames)
+}
+
+/// The frames to draw: for each requested time the frame nearest to it; without requested
+/// times, or if no frame has a known time, the middle and the last frame.
+pub(super) fn pick(frames: &[Frame], times: Option<&[f64]>) -> Vec<Frame> {
+    let timed: Vec<&Frame> = frames.iter().filter(|f| f.time.is_some()).collect();
+    let mut chosen: Vec<Frame> = match times {
+        Some(times) if !timed.is_empty() => times
+            .iter()
+            .filter_map(|&t| {
+                timed
+                    .iter()
+                    .min_by(|a, b| {
+                        let da = (a.time.unwrap_or(f64::NAN) - t).abs();
+                        let db = (b.time.unwrap_or(f64::NAN) - t).abs();
+                        da.total_cmp(&db)
+                    })
+                    .map(|f| (*f).clone())
+            })
+            .collect(),
+        _ if frames.is_empty() => Vec::new(),
+        _ => vec![
+            frames[(frames.len() - 1) / 2].clone(),
+            frames[frames.len() - 1].clone(),
+        ],
+    };
+    chosen.sort_by_key(|f| f.step);
+    chosen.dedup_by_key(|f| f.step);
+    chosen
+}
+
+/// One particle of a snapshot, in the x-y plane: position and radius [m], charge [C].
+pub(super) struct Particle {
+    pub x: f64,
+    pub y: f64,
+    pub radius: f64,
+    pub charge: f64,
+}
+
+/// Reads a `particles_<STEP>.csv` snapshot; a missing `charge` column means neutral particles.
+pub(super) fn read_particles(path: &Path) -> Result<Vec<Particle>> {
+    let csv = Csv::read(path)?.with_context(|| format!("{} disappeared", path.display()))?;
+    let x = csv.required("x")?;
+    let y = csv.required("y")?;
+    let radius = csv.required("radius")?;
+    let charge = csv.numeric("charge")?.unwrap_or_else(|| vec![0.0; x.len()]);
+    Ok((0..x.len())
+        .map(|i| Particle {
+            x: x[i],
+            y: y[i],
+            radius: radius[i],
+            charge: charge[i],
+        })
+        .collect())
+}
+
+/// A surface charge density map [C/m^2] on a regular grid of cells.
+pub(super) struct ChargeMap {
+    /// Cell size [m] along x and y.
+    pub cell: (f64, f64),
+    /// Cell centres [m].
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub positive: Vec<f64>,
+    pub negative: Vec<f64>,
+    pub net: Vec<f64>,
+}
+
+/// Reads a `charge_density_<STEP>.csv` map. The cell size is the spacing of the cell centres
+/// along each axis, or the column size divided by the number of cells when there is one cell.
+pub(super) fn read_map(path: &Path, column: Option<(f64, f64)>) -> Result<ChargeMap> {
+    let csv = Csv::read(path)?.with_context(|| format!("{} disappeared", path.display()))?;
+    let ix = csv.required("ix")?;
+    let iy = csv.required("iy")?;
+    let x = csv.required("x_center")?;
+    let y = csv.required("y_center")?;
+    if x.is_empty() {
+        bail!("{}: no cells", path.display());
+    }
+    let spacing = |index: &[f64], centre: &[f64], extent: Option<f64>| {
+        let (lo, hi) = min_max(index);
+        let (clo, chi) = min_max(centre);
+        if hi > lo {
+            (chi - clo) / (hi - lo)
+        } else {
+            extent.map_or(1e-3, |e| e / (hi + 1.0))
+        }
+    };
+    Ok(ChargeMap {
+        cell: (
+            spacing(&ix, &x, column.map(|c| c.0)),
+            spacing(&iy, &y, column.map(|c| c.1)),
+        ),
+        positive: csv.required("positive")?,
+        negative: csv.required("negative")?,
+        net: csv.required("net")?,
+        x,
+        y,
+    })
+}
+
+/// Minimum and maximum of the finite values (`(inf, -inf)` if there are none).
+pub(super) fn min_max(values: &[f64]) -> (f64, f64) {
+    values
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        })
+}

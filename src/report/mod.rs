@@ -1,0 +1,369 @@
+//! `triboflow report`: figures (PNG) and a Markdown summary from one or more run directories.
+//!
+//! A run directory holds `scenario.ron`, `timeseries.csv`, `snapshots/particles_<STEP>.csv`
+//! and `maps/charge_density_<STEP>.csv` (each sequence with an `index.csv` of `step,time,file`).
+//! Whatever a run lacks (a neutral run has no charge columns and no maps) is skipped; a file
+//! that is present but malformed is an error naming the file and line.
+
+mod data;
+mod plot;
+
+use anyhow::{Context, Result, bail};
+use data::{Frame, TimeSeries};
+use plotters::style::RGBColor;
+use std::ffi::OsString;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// What to draw.
+#[derive(Clone, Debug, Default)]
+pub struct ReportOptions {
+    /// Times [s] of the charge-density maps and bed pictures (the nearest snapshot/map to each
+    /// is drawn); `None`: the run's middle and last snapshot/map (also used for a run whose
+    /// `index.csv` is missing, as its frame times are then unknown).
+    pub times: Option<Vec<f64>>,
+}
+
+/// What [`write_report`] did.
+#[derive(Clone, Debug, Default)]
+pub struct ReportSummary {
+    /// The files written, `summary.md` last.
+    pub files: Vec<PathBuf>,
+    /// What was skipped and why (also listed in `summary.md`).
+    pub notes: Vec<String>,
+}
+
+/// Time-series figures other than charge: column, file stem, title, y-axis label.
+const FIGURES: [(&str, &str, &str); 5] = [
+    (
+        "coordination_number",
+        "Mean coordination number",
+        "coordination number [-]",
+    ),
+    (
+        "collision_rate",
+        "Particle-particle collision rate",
+        "collision rate [1/s]",
+    ),
+    (
+        "granular_temperature",
+        "Granular temperature",
+        "granular temperature [m²/s²]",
+    ),
+    ("pressure_drop", "Bed pressure drop", "pressure drop [Pa]"),
+    ("bed_height", "Bed height", "bed height [m]"),
+];
+
+/// Charge columns of `charge.png`: column, legend name, colour.
+const CHARGES: [(&str, &str, RGBColor); 3] = [
+    ("positive_charge", "positive", RGBColor(214, 39, 40)),
+    ("negative_charge", "negative", RGBColor(31, 119, 180)),
+    ("net_charge", "net", RGBColor(0, 0, 0)),
+];
+
+/// Columns of the end-of-run table: column, heading.
+const TABLE: [(&str, &str); 10] = [
+    ("time", "time [s]"),
+    ("positive_charge", "positive charge [C]"),
+    ("negative_charge", "negative charge [C]"),
+    ("net_charge", "net charge [C]"),
+    ("charge_to_ground", "charge to ground [C]"),
+    ("coordination_number", "coordination number [-]"),
+    ("collisions", "collisions [-]"),
+    ("granular_temperature", "granular temperature [m²/s²]"),
+    ("pressure_drop", "pressure drop [Pa]"),
+    ("bed_height", "bed height [m]"),
+];
+
+/// A run directory as read for the report.
+struct Run {
+    dir: PathBuf,
+    /// Scenario name (or directory name), made unique among the runs.
+    name: String,
+    /// `name` with characters unsafe in file names replaced by `_`.
+    stem: String,
+    /// Column width and height [m], from `scenario.ron`.
+    column: Option<(f64, f64)>,
+    series: Option<TimeSeries>,
+    snapshots: Vec<Frame>,
+    maps: Vec<Frame>,
+}
+
+/// Writes the report of `run_dirs` into `out` (created if needed): the time-series figures
+/// `charge.png`, `coordination_number.png`, `collision_rate.png`, `granular_temperature.png`,
+/// `pressure_drop.png`, `bed_height.png` (runs overlaid; a figure no run has data for is
+/// skipped), per run and chosen time `<run>_charge_density_<time>.png` and
+/// `<run>_bed_<time>.png`, and `summary.md` embedding them with a table of end-of-run values.
+/// Every file is written atomically (temporary file, then rename).
+pub fn write_report(
+    run_dirs: &[PathBuf],
+    out: &Path,
+    opts: &ReportOptions,
+) -> Result<ReportSummary> {
+    if run_dirs.is_empty() {
+        bail!("no run directories given");
+    }
+    let runs = load_runs(run_dirs)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut summary = ReportSummary::default();
+    let mut md = String::from("# triboflow report\n\n## Runs\n\n");
+    for run in &runs {
+        writeln!(md, "- **{}**: `{}`", run.name, run.dir.display())?;
+        if run.series.is_none() {
+            summary
+                .notes
+                .push(format!("{}: no timeseries.csv", run.name));
+        }
+    }
+
+    md.push_str("\n## End-of-run values\n\n");
+    md.push_str(&end_of_run_table(&runs));
+
+    md.push_str("\n## Time series\n\n");
+    time_series_figures(&runs, out, &mut md, &mut summary)?;
+    for run in &runs {
+        run_figures(run, out, opts.times.as_deref(), &mut md, &mut summary)?;
+    }
+
+    if !summary.notes.is_empty() {
+        md.push_str("## Notes\n\n");
+        for note in &summary.notes {
+            writeln!(md, "- {note}")?;
+        }
+    }
+    let md_path = out.join("summary.md");
+    write_atomic(&md_path, md.as_bytes())?;
+    summary.files.push(md_path);
+    Ok(summary)
+}
+
+/// Draws the time-series figures of `runs` into `out`, skipping those no run has data for,
+/// and embeds them in `md`.
+fn time_series_figures(
+    runs: &[Run],
+    out: &Path,
+    md: &mut String,
+    summary: &mut ReportSummary,
+) -> Result<()> {
+    let mut charge_curves = Vec::new();
+    for (i, run) in runs.iter().enumerate() {
+        for (column, quantity, color) in CHARGES {
+            if let Some(points) = run.series.as_ref().and_then(|s| s.points(column)) {
+                charge_curves.push(plot::Curve {
+                    label: format!("{}: {quantity}", run.name),
+                    points,
+                    color,
+                    run: i,
+                });
+            }
+        }
+    }
+    let mut figures = vec![(
+        "charge",
+        "Charge of the particles",
+        "charge [C]",
+        charge_curves,
+    )];
+    for (column, title, y_desc) in FIGURES {
+        let curves = runs
+            .iter()
+            .enumerate()
+            .filter_map(|(i, run)| {
+                Some(plot::Curve {
+                    label: run.name.clone(),
+                    points: run.series.as_ref()?.points(column)?,
+                    color: plot::PALETTE[i % plot::PALETTE.len()],
+                    run: i,
+                })
+            })
+            .collect();
+        figures.push((column, title, y_desc, curves));
+    }
+    for (stem, title, y_desc, curves) in figures {
+        if curves.iter().all(|c: &plot::Curve| c.points.is_empty()) {
+            summary
+                .notes
+                .push(format!("{stem}.png skipped: no run has this time series"));
+            continue;
+        }
+        let file = format!("{stem}.png");
+        plot::time_series(&out.join(&file), title, y_desc, &curves)?;
+        writeln!(md, "### {title}\n\n![{title}]({file})\n")?;
+        summary.files.push(out.join(file));
+    }
+    Ok(())
+}
+
+/// Draws the charge-density maps and bed pictures of `run` at `times` into `out` and embeds
+/// them in `md`.
+fn run_figures(
+    run: &Run,
+    out: &Path,
+    times: Option<&[f64]>,
+    md: &mut String,
+    summary: &mut ReportSummary,
+) -> Result<()> {
+    let maps = data::pick(&run.maps, times);
+    let snapshots = data::pick(&run.snapshots, times);
+    if !maps.is_empty() || !snapshots.is_empty() {
+        writeln!(md, "## {}\n", run.name)?;
+    }
+    if maps.is_empty() {
+        summary
+            .notes
+            .push(format!("{}: no charge-density maps", run.name));
+    }
+    for frame in maps {
+        let map = data::read_map(&frame.path, run.column)?;
+        let file = format!("{}_charge_density_{}.png", run.stem, tag(&frame));
+        let title = format!("{}: surface charge density, {}", run.name, when(&frame));
+        plot::charge_density(&out.join(&file), &title, &map)?;
+        writeln!(
+            md,
+            "### Charge density, {}\n\n![{title}]({file})\n",
+            when(&frame)
+        )?;
+        summary.files.push(out.join(file));
+    }
+    if snapshots.is_empty() {
+        summary.notes.push(format!("{}: no snapshots", run.name));
+    }
+    for frame in snapshots {
+        let particles = data::read_particles(&frame.path)?;
+        let Some(domain) = run
+            .column
+            .map(|(w, h)| ((0.0, w), (0.0, h)))
+            .or_else(|| extent(&particles))
+        else {
+            summary
+                .notes
+                .push(format!("{}: no particles", frame.path.display()));
+            continue;
+        };
+        let file = format!("{}_bed_{}.png", run.stem, tag(&frame));
+        let title = format!("{}: particles by charge, {}", run.name, when(&frame));
+        plot::bed(&out.join(&file), &title, &particles, domain)?;
+        writeln!(md, "### Bed, {}\n\n![{title}]({file})\n", when(&frame))?;
+        summary.files.push(out.join(file));
+    }
+    Ok(())
+}
+
+/// Reads the run directories; names are the scenario names (else the directory names),
+/// suffixed `_2`, `_3`, ... where they repeat.
+fn load_runs(run_dirs: &[PathBuf]) -> Result<Vec<Run>> {
+    let mut runs: Vec<Run> = Vec::new();
+    for dir in run_dirs {
+        if !dir.is_dir() {
+            bail!("run directory {} does not exist", dir.display());
+        }
+        let scenario = data::read_scenario(dir);
+        let base = scenario.name.unwrap_or_else(|| {
+            dir.canonicalize()
+                .ok()
+                .and_then(|d| Some(d.file_name()?.to_string_lossy().into_owned()))
+                .unwrap_or_else(|| "run".to_string())
+        });
+        let mut name = base.clone();
+        let mut k = 1;
+        while runs.iter().any(|r| r.name == name) {
+            k += 1;
+            name = format!("{base}_{k}");
+        }
+        runs.push(Run {
+            dir: dir.clone(),
+            stem: name
+                .chars()
+                .map(|c| match c {
+                    'a'..='z' | 'A'..='Z' | '0'..='9' | '-' | '_' | '.' => c,
+                    _ => '_',
+                })
+                .collect(),
+            name,
+            column: scenario.column,
+            series: TimeSeries::read(&dir.join("timeseries.csv"))?,
+            snapshots: data::frames(&dir.join("snapshots"), "particles")?,
+            maps: data::frames(&dir.join("maps"), "charge_density")?,
+        });
+    }
+    Ok(runs)
+}
+
+/// The Markdown table of the last time-series row of each run, with the [`TABLE`] columns
+/// that at least one run has.
+fn end_of_run_table(runs: &[Run]) -> String {
+    let columns: Vec<(&str, &str)> = TABLE
+        .into_iter()
+        .filter(|(c, _)| {
+            runs.iter()
+                .any(|r| r.series.as_ref().is_some_and(|s| s.last(c).is_some()))
+        })
+        .collect();
+    let mut md = String::from("| run |");
+    for (_, heading) in &columns {
+        md.push_str(&format!(" {heading} |"));
+    }
+    md.push_str("\n|---|");
+    md.push_str(&"---:|".repeat(columns.len()));
+    md.push('\n');
+    for run in runs {
+        md.push_str(&format!("| {} |", run.name));
+        for (column, _) in &columns {
+            let value = run.series.as_ref().and_then(|s| s.last(column));
+            md.push_str(&format!(
+                " {} |",
+                value.map_or("–".to_string(), plot::fmt_num)
+            ));
+        }
+        md.push('\n');
+    }
+    md
+}
+
+/// The x and y extent of the particles including their radii [m], `None` if there are none.
+fn extent(particles: &[data::Particle]) -> Option<((f64, f64), (f64, f64))> {
+    let lo_hi = |f: &dyn Fn(&data::Particle) -> (f64, f64)| {
+        particles
+            .iter()
+            .map(f)
+            .fold(None, |acc: Option<(f64, f64)>, (lo, hi)| {
+                Some(acc.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))))
+            })
+    };
+    Some((
+        lo_hi(&|p| (p.x - p.radius, p.x + p.radius))?,
+        lo_hi(&|p| (p.y - p.radius, p.y + p.radius))?,
+    ))
+}
+
+/// File-name tag of a frame: its time (`0.25s`) or, if unknown, its step (`step120`).
+fn tag(frame: &Frame) -> String {
+    match frame.time {
+        Some(t) => format!("{}s", trimmed_time(t)),
+        None => format!("step{}", frame.step),
+    }
+}
+
+/// Human-readable moment of a frame: `t = 0.25 s` or `step 120`.
+fn when(frame: &Frame) -> String {
+    match frame.time {
+        Some(t) => format!("t = {} s", trimmed_time(t)),
+        None => format!("step {}", frame.step),
+    }
+}
+
+/// `t` [s] with 6 decimals, trailing zeros dropped.
+fn trimmed_time(t: f64) -> String {
+    let s = format!("{t:.6}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// Writes `bytes` to `path` atomically: to `path.tmp` first, then renamed over `path`.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = OsString::from(path.as_os_str());
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}

@@ -1,0 +1,456 @@
+//! A simulation: the ECS world built from a scenario and its step schedule.
+
+use crate::registry::Install;
+use crate::scenario::{DimensionSpec, LoadedScenario, ParticleSource, Scenario, Side, TimeStep};
+use anyhow::{Context, Result, bail};
+use bevy_ecs::prelude::{Mut, Resource, Schedule, SystemSet, World};
+use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleLabel, SingleThreadedExecutor};
+use glam::DVec3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::collections::BTreeMap;
+use triboflow_systems::StepSet;
+use triboflow_systems::components::spawn_entities;
+use triboflow_systems::neighbour::NeighbourList;
+use triboflow_systems::state::*;
+
+/// The schedule of one DEM step.
+#[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct DemStep;
+
+/// The place of scenario entry k in the step (entries are chained in their sorted order).
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Slot(pub usize);
+
+/// A column of timeseries.csv.
+pub struct Observable {
+    pub column: String,
+    kind: ObservableKind,
+}
+
+enum ObservableKind {
+    Value(Box<dyn Fn(&World) -> f64 + Send + Sync>),
+    /// d(column)/dt between consecutive samples.
+    RateOf(String),
+}
+
+impl Observable {
+    pub fn value(
+        column: impl Into<String>,
+        f: impl Fn(&World) -> f64 + Send + Sync + 'static,
+    ) -> Self {
+        Observable {
+            column: column.into(),
+            kind: ObservableKind::Value(Box::new(f)),
+        }
+    }
+    pub fn rate(column: impl Into<String>, of: impl Into<String>) -> Self {
+        Observable {
+            column: column.into(),
+            kind: ObservableKind::RateOf(of.into()),
+        }
+    }
+}
+
+/// The columns of timeseries.csv after `time`, in order.
+#[derive(Resource, Default)]
+pub struct Observables(pub Vec<Observable>);
+
+/// Functions that refresh entity components from the dense state (called at each sample).
+#[derive(Resource, Default)]
+pub struct MirrorSync(pub Vec<fn(&mut World)>);
+
+/// The sampled time series (header and rows), kept in memory so that checkpoints carry it.
+#[derive(Resource, Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TimeSeries {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+type SaveFn = fn(&World) -> Result<Vec<u8>>;
+type LoadFn = fn(&mut World, &[u8]) -> Result<()>;
+
+/// Resources that a checkpoint carries, by name.
+#[derive(Resource, Default)]
+pub struct Persisted(pub BTreeMap<&'static str, (SaveFn, LoadFn)>);
+
+impl Persisted {
+    pub fn add<R: Resource + Serialize + DeserializeOwned>(&mut self, name: &'static str) {
+        fn save<R: Resource + Serialize>(w: &World) -> Result<Vec<u8>> {
+            Ok(bincode::serialize(w.resource::<R>())?)
+        }
+        fn load<R: Resource + DeserializeOwned>(w: &mut World, bytes: &[u8]) -> Result<()> {
+            w.insert_resource(bincode::deserialize::<R>(bytes)?);
+            Ok(())
+        }
+        self.0.insert(name, (save::<R>, load::<R>));
+    }
+}
+
+/// A world and its step, ready to run.
+pub struct Simulation {
+    pub world: World,
+    pub schedule: Schedule,
+    pub scenario: Scenario,
+}
+
+impl Simulation {
+    /// Builds the world (species, walls, particles, resources) and installs the scenario's
+    /// systems in step order.
+    pub fn new(loaded: &LoadedScenario) -> Result<Self> {
+        Self::build(loaded, None)
+    }
+
+    /// Rebuilds the simulation of a checkpoint: the world of the scenario with every persisted
+    /// resource restored (the particle source of the scenario is not read again).
+    pub fn resume(loaded: &LoadedScenario, state: &BTreeMap<String, Vec<u8>>) -> Result<Self> {
+        let particles: Particles = bincode::deserialize(
+            state
+                .get("particles")
+                .context("checkpoint has no particles")?,
+        )?;
+        let mut sim = Self::build(loaded, Some(particles))?;
+        sim.load_state(state)?;
+        Ok(sim)
+    }
+
+    fn build(loaded: &LoadedScenario, initial: Option<Particles>) -> Result<Self> {
+        let s = &loaded.scenario;
+        let mut world = World::new();
+        let factor = s.stiffness_factor;
+        let material = |name: &str| -> Material {
+            let m = s
+                .materials
+                .iter()
+                .find(|m| m.name == name)
+                .expect("validated material");
+            Material {
+                name: m.name.clone(),
+                youngs_modulus: m.youngs_modulus * factor,
+                poisson_ratio: m.poisson_ratio,
+                density: m.density,
+                friction: m.friction,
+                work_function: m.work_function,
+            }
+        };
+        let species = SpeciesTable {
+            species: s
+                .species
+                .iter()
+                .map(|sp| Species {
+                    name: sp.name.clone(),
+                    material: material(&sp.material),
+                    radius: sp.radius,
+                })
+                .collect(),
+        };
+        let dimension = match s.dimension {
+            DimensionSpec::Quasi2d => Dimension::Quasi2d {
+                depth: s.column.depth,
+            },
+            DimensionSpec::ThreeD => Dimension::ThreeD,
+        };
+        let column = Column {
+            width: s.column.width,
+            height: s.column.height,
+            depth: s.column.depth,
+            dimension,
+        };
+        let walls = Walls {
+            walls: s
+                .walls
+                .iter()
+                .map(|w| wall(w.side, &column, material(&w.material), w.conductive))
+                .collect(),
+        };
+        let particles = match (initial, &s.particles) {
+            (Some(p), _) => p,
+            (None, ParticleSource::Insert { count, region }) => {
+                insert_random(s, &species, *count, region, s.seed)?
+            }
+            (
+                None,
+                ParticleSource::Csv {
+                    path,
+                    species: default,
+                },
+            ) => {
+                let path = loaded.resolve(path);
+                crate::output::read_particles_csv(&path, &species, default.as_deref())
+                    .with_context(|| format!("reading particles from {}", path.display()))?
+            }
+        };
+        if matches!(dimension, Dimension::Quasi2d { .. })
+            && particles.position.iter().any(|x| x.z != 0.0)
+        {
+            bail!("quasi-2D scenario: every particle centre must have z = 0");
+        }
+        let dt = match s.time_step {
+            TimeStep::Fixed(dt) => dt,
+            TimeStep::RayleighFraction(f) => {
+                f * species
+                    .species
+                    .iter()
+                    .map(|sp| sp.material.rayleigh_time_step(sp.radius))
+                    .fold(f64::INFINITY, f64::min)
+            }
+        };
+        world.insert_resource(particles);
+        world.insert_resource(species);
+        world.insert_resource(walls);
+        world.insert_resource(column);
+        world.insert_resource(Clock { dt, step: 0 });
+        world.insert_resource(Gravity::default());
+        world.insert_resource(ContactEvents::default());
+        world.insert_resource(ContactStats::default());
+        world.insert_resource(NeighbourList::default());
+        world.insert_resource(Observables::default());
+        world.insert_resource(MirrorSync::default());
+        world.insert_resource(TimeSeries::default());
+        let mut persisted = Persisted::default();
+        persisted.add::<Particles>("particles");
+        persisted.add::<Clock>("clock");
+        persisted.add::<NeighbourList>("neighbour_list");
+        persisted.add::<ContactStats>("contact_stats");
+        persisted.add::<TimeSeries>("timeseries");
+        world.insert_resource(persisted);
+        crate::plugins::core::add_core_observables(&mut world);
+        spawn_entities(&mut world);
+
+        let mut schedule = Schedule::new(DemStep);
+        schedule.set_executor(SingleThreadedExecutor::new());
+        for w in StepSet::ORDER.windows(2) {
+            schedule.configure_sets(w[1].after(w[0]));
+        }
+        let mut order: Vec<usize> = (0..s.systems.len()).collect();
+        order.sort_by_key(|&k| s.systems[k].params.step());
+        for (rank, &k) in order.iter().enumerate() {
+            let entry = &s.systems[k];
+            schedule.configure_sets(Slot(rank).in_set(entry.params.step()));
+            if rank > 0 {
+                schedule.configure_sets(Slot(rank).after(Slot(rank - 1)));
+            }
+            let mut ctx = Install {
+                world: &mut world,
+                schedule: &mut schedule,
+                slot: Slot(rank),
+                every: entry.every,
+            };
+            entry
+                .params
+                .install(&mut ctx)
+                .with_context(|| format!("installing system `{}`", entry.name))?;
+        }
+        let header = std::iter::once("time".to_string())
+            .chain(
+                world
+                    .resource::<Observables>()
+                    .0
+                    .iter()
+                    .map(|o| o.column.clone()),
+            )
+            .collect();
+        world.resource_mut::<TimeSeries>().header = header;
+        schedule
+            .initialize(&mut world)
+            .context("building the step schedule")?;
+        Ok(Simulation {
+            world,
+            schedule,
+            scenario: s.clone(),
+        })
+    }
+
+    /// One DEM step.
+    pub fn step(&mut self) {
+        self.schedule.run(&mut self.world);
+        self.world.resource_mut::<Clock>().step += 1;
+    }
+
+    pub fn clock(&self) -> Clock {
+        *self.world.resource::<Clock>()
+    }
+
+    pub fn particles(&self) -> &Particles {
+        self.world.resource::<Particles>()
+    }
+
+    pub fn timeseries(&self) -> &TimeSeries {
+        self.world.resource::<TimeSeries>()
+    }
+
+    /// The last sampled value of a timeseries column.
+    pub fn last(&self, column: &str) -> Option<f64> {
+        let ts = self.timeseries();
+        let k = ts.header.iter().position(|c| c == column)?;
+        ts.rows.last().map(|r| r[k])
+    }
+
+    /// Serialises every persisted resource, by name.
+    pub fn save_state(&self) -> Result<BTreeMap<String, Vec<u8>>> {
+        let p = self.world.resource::<Persisted>();
+        p.0.iter()
+            .map(|(name, (save, _))| {
+                Ok((
+                    name.to_string(),
+                    save(&self.world).with_context(|| format!("saving {name}"))?,
+                ))
+            })
+            .collect()
+    }
+
+    /// Restores the persisted resources saved by [`Simulation::save_state`].
+    pub fn load_state(&mut self, state: &BTreeMap<String, Vec<u8>>) -> Result<()> {
+        let entries: Vec<(&'static str, LoadFn)> = self
+            .world
+            .resource::<Persisted>()
+            .0
+            .iter()
+            .map(|(n, (_, l))| (*n, *l))
+            .collect();
+        for (name, load) in entries {
+            let bytes = state
+                .get(name)
+                .with_context(|| format!("checkpoint has no `{name}`"))?;
+            load(&mut self.world, bytes).with_context(|| format!("restoring {name}"))?;
+        }
+        Ok(())
+    }
+}
+
+/// Samples one row of the time series (the `diagnostics` system, at the end of a step, so the
+/// state is that of t = (step + 1) dt): evaluates every observable and refreshes the entity mirror.
+pub fn sample(world: &mut World) {
+    let syncs = world.resource::<MirrorSync>().0.clone();
+    triboflow_systems::components::sync_particle_components(world);
+    triboflow_systems::components::sync_contact_history(world);
+    for f in syncs {
+        f(world);
+    }
+    let clock = *world.resource::<Clock>();
+    let time = (clock.step + 1) as f64 * clock.dt;
+    world.resource_scope(|world, obs: Mut<Observables>| {
+        let ts = world.resource::<TimeSeries>();
+        let previous = ts.rows.last().cloned();
+        let header = ts.header.clone();
+        let mut row = vec![time];
+        for o in &obs.0 {
+            let v = match &o.kind {
+                ObservableKind::Value(f) => f(world),
+                ObservableKind::RateOf(of) => {
+                    let k = header
+                        .iter()
+                        .position(|c| c == of)
+                        .expect("rate of an earlier column");
+                    match &previous {
+                        Some(prev) if time > prev[0] => (row[k] - prev[k]) / (time - prev[0]),
+                        _ => 0.0,
+                    }
+                }
+            };
+            row.push(v);
+        }
+        world.resource_mut::<TimeSeries>().rows.push(row);
+    });
+}
+
+/// The plane of a column side, normal into the domain.
+fn wall(side: Side, c: &Column, material: Material, conductive: bool) -> Wall {
+    let (normal, offset) = match side {
+        Side::Left => (DVec3::X, 0.0),
+        Side::Right => (-DVec3::X, -c.width),
+        Side::Bottom => (DVec3::Y, 0.0),
+        Side::Top => (-DVec3::Y, -c.height),
+        Side::Front => (DVec3::Z, 0.0),
+        Side::Back => (-DVec3::Z, -c.depth),
+    };
+    Wall {
+        name: format!("{side:?}").to_lowercase(),
+        normal,
+        offset,
+        material,
+        conductive,
+    }
+}
+
+/// Random sequential placement of `count` non-overlapping spheres in `region` (seeded). Species
+/// counts are the rounded shares (the last species takes the remainder), placed in random order.
+fn insert_random(
+    s: &Scenario,
+    table: &SpeciesTable,
+    count: usize,
+    region: &crate::scenario::Region,
+    seed: u64,
+) -> Result<Particles> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let r_max = table.species.iter().map(|sp| sp.radius).fold(0.0, f64::max);
+    let planar = s.dimension == DimensionSpec::Quasi2d;
+    let (lo, hi) = (DVec3::from(region.min), DVec3::from(region.max));
+    let room = hi - lo - DVec3::splat(2.0 * r_max);
+    if room.x <= 0.0 || room.y <= 0.0 || (!planar && room.z <= 0.0) {
+        bail!("the insertion region is smaller than a particle");
+    }
+    let mut kinds: Vec<u16> = Vec::with_capacity(count);
+    for (k, sp) in s.species.iter().enumerate() {
+        let n = if k + 1 == s.species.len() {
+            count - kinds.len()
+        } else {
+            (sp.share * count as f64).round() as usize
+        };
+        kinds.extend(std::iter::repeat_n(k as u16, n.min(count - kinds.len())));
+    }
+    for k in (1..kinds.len()).rev() {
+        kinds.swap(k, rng.random_range(0..=k));
+    }
+    let mut p = Particles::default();
+    let mut grid: std::collections::HashMap<(i64, i64, i64), Vec<usize>> = Default::default();
+    let cell = 2.0 * r_max;
+    let key = |x: DVec3| {
+        (
+            (x.x / cell).floor() as i64,
+            (x.y / cell).floor() as i64,
+            (x.z / cell).floor() as i64,
+        )
+    };
+    for (n, &kind) in kinds.iter().enumerate() {
+        let sp = &table.species[kind as usize];
+        let r = sp.radius;
+        let mut placed = false;
+        for _attempt in 0..100_000 {
+            let mut x = DVec3::new(
+                rng.random_range(lo.x + r..hi.x - r),
+                rng.random_range(lo.y + r..hi.y - r),
+                0.0,
+            );
+            if !planar {
+                x.z = rng.random_range(lo.z + r..hi.z - r);
+            }
+            let (a, b, c) = key(x);
+            let overlaps = (a - 1..=a + 1).any(|i| {
+                (b - 1..=b + 1).any(|j| {
+                    (c - 1..=c + 1).any(|k| {
+                        grid.get(&(i, j, k)).is_some_and(|v| {
+                            v.iter()
+                                .any(|&m| (p.position[m] - x).length() < p.radius[m] + r)
+                        })
+                    })
+                })
+            });
+            if !overlaps {
+                grid.entry((a, b, c)).or_default().push(n);
+                p.push(n as u64 + 1, kind, sp, r, x);
+                placed = true;
+                break;
+            }
+        }
+        if !placed {
+            bail!(
+                "could not place particle {} of {count} without overlap in the insertion region: enlarge the region",
+                n + 1
+            );
+        }
+    }
+    Ok(p)
+}

@@ -1,0 +1,445 @@
+//! `hertz_mindlin`: soft-sphere contacts between particles and with walls (SPEC section 2).
+//!
+//! With overlap delta, contact radius a = sqrt(R* delta), 1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j,
+//! 1/G* = (2-nu_i)/G_i + (2-nu_j)/G_j, 1/R* = 1/R_i + 1/R_j (wall: R* = R_i), m* the reduced mass:
+//!
+//! - normal (Hertz): F_n = (4/3) E* a delta, optionally damped (Tsuji) by -eta_n v_n with
+//!   eta_n = alpha(e) sqrt(m* k_n), k_n = (4/3) E* a, alpha solved exactly from e (see
+//!   [`tsuji_alpha`]); as in Tsuji's model (and LAMMPS) the damped F_n is not clipped;
+//! - tangential (Mindlin-Deresiewicz, no-slip simplified): incremental spring
+//!   dF_t = k_t v_t dt with k_t = 8 G* a, kept in the pair history, projected onto the current
+//!   tangent plane every step, plus damping eta_t = ratio * eta_n, capped by |F_t| <= mu F_n
+//!   (mu the geometric mean of the two frictions, F_n clipped at 0 for the cap);
+//! - contact area S = pi a^2 = pi R* delta, whose maximum per collision is kept for charging.
+
+use crate::neighbour::{NeighbourList, PairForce, PairHistory};
+use crate::parallel::{chunk_ranges, split_at_bounds};
+use crate::state::*;
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the `hertz_mindlin` system.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HertzMindlinParams {
+    /// Coefficient of restitution e for Tsuji damping; `None` = elastic (the paper's spheres).
+    pub restitution: Option<f64>,
+    /// Tangential damping eta_t / eta_n (used only with a restitution).
+    pub tangential_damping_ratio: f64,
+}
+
+impl Default for HertzMindlinParams {
+    fn default() -> Self {
+        HertzMindlinParams {
+            restitution: None,
+            tangential_damping_ratio: 1.0,
+        }
+    }
+}
+
+/// Restitution of a Hertz contact with Tsuji damping of prefactor `alpha`. With
+/// eta_n = alpha sqrt(m* k_n) the impact reduces to x'' = -x^(3/2) - alpha x^(1/4) x' (x the
+/// overlap in units of any reference overlap), so e depends on alpha only; this integrates that
+/// equation (RK4, the same unclipped force law as the contact kernel) from x = 0, x' = 1 to
+/// separation and returns -x'(end).
+pub fn tsuji_restitution(alpha: f64) -> f64 {
+    let accel = |x: f64, v: f64| {
+        let x = x.max(0.0);
+        -x * x.sqrt() - alpha * x.sqrt().sqrt() * v
+    };
+    let (mut x, mut v, h) = (0.0f64, 1.0f64, 1e-4);
+    loop {
+        let (k1x, k1v) = (v, accel(x, v));
+        let (k2x, k2v) = (
+            v + 0.5 * h * k1v,
+            accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v),
+        );
+        let (k3x, k3v) = (
+            v + 0.5 * h * k2v,
+            accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v),
+        );
+        let (k4x, k4v) = (v + h * k3v, accel(x + h * k3x, v + h * k3v));
+        let x_new = x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+        let v_new = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        if x_new <= 0.0 && v_new < 0.0 {
+            // Separation inside this step: interpolate the velocity at x = 0.
+            let s = x / (x - x_new);
+            return -(v + s * (v_new - v));
+        }
+        (x, v) = (x_new, v_new);
+    }
+}
+
+/// Tsuji damping prefactor alpha for a coefficient of restitution e in (0, 1]: the inverse of
+/// [`tsuji_restitution`] by bisection (alpha(1) = 0).
+pub fn tsuji_alpha(e: f64) -> f64 {
+    if e >= 1.0 {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    while tsuji_restitution(hi) > e {
+        hi *= 2.0;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if tsuji_restitution(mid) > e {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Material coefficients of one kind of contact.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContactCoefficients {
+    /// Effective Young's modulus E* [Pa].
+    pub e_star: f64,
+    /// Effective shear modulus G* [Pa].
+    pub g_star: f64,
+    /// Friction coefficient mu [-].
+    pub friction: f64,
+    /// Tsuji prefactor alpha [-] (0: elastic).
+    pub damping_alpha: f64,
+}
+
+impl ContactCoefficients {
+    pub fn between(a: &Material, b: &Material, restitution: Option<f64>) -> Self {
+        let e = |m: &Material| (1.0 - m.poisson_ratio * m.poisson_ratio) / m.youngs_modulus;
+        let g = |m: &Material| (2.0 - m.poisson_ratio) / m.shear_modulus();
+        ContactCoefficients {
+            e_star: 1.0 / (e(a) + e(b)),
+            g_star: 1.0 / (g(a) + g(b)),
+            friction: (a.friction * b.friction).sqrt(),
+            damping_alpha: restitution.map_or(0.0, tsuji_alpha),
+        }
+    }
+}
+
+/// The contact model of a run: coefficients per species pair and per species-wall pair.
+#[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContactModel {
+    pub species_count: usize,
+    pub wall_count: usize,
+    /// Indexed `s_i * species_count + s_j`.
+    pub pair: Vec<ContactCoefficients>,
+    /// Indexed `s_i * wall_count + wall`.
+    pub wall: Vec<ContactCoefficients>,
+    pub tangential_damping_ratio: f64,
+}
+
+impl ContactModel {
+    pub fn new(params: &HertzMindlinParams, species: &SpeciesTable, walls: &Walls) -> Self {
+        let s = &species.species;
+        let pair = s
+            .iter()
+            .flat_map(|a| {
+                s.iter().map(|b| {
+                    ContactCoefficients::between(&a.material, &b.material, params.restitution)
+                })
+            })
+            .collect();
+        let wall = s
+            .iter()
+            .flat_map(|a| {
+                walls.walls.iter().map(|w| {
+                    ContactCoefficients::between(&a.material, &w.material, params.restitution)
+                })
+            })
+            .collect();
+        ContactModel {
+            species_count: s.len(),
+            wall_count: walls.walls.len(),
+            pair,
+            wall,
+            tangential_damping_ratio: params.tangential_damping_ratio,
+        }
+    }
+}
+
+/// History of the particle-wall contacts, indexed `i * wall_count + wall`.
+#[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WallContactHistory(pub Vec<PairHistory>);
+
+/// What one contact evaluation gives.
+pub struct ContactResult {
+    /// Force on body i [N].
+    pub force: DVec3,
+    /// n x F [N] (torque on i is R_i n x F).
+    pub arm: DVec3,
+    /// Contact area S = pi R* delta [m^2].
+    pub area: f64,
+}
+
+/// Hertz + Mindlin force on body i of a touching pair (delta > 0), n the unit vector from i to
+/// the contact, `v_c` the velocity of body j relative to body i at the contact point [m/s].
+/// Updates the tangential spring in `spring`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn hertz_mindlin_force(
+    c: &ContactCoefficients,
+    tangential_damping_ratio: f64,
+    delta: f64,
+    n: DVec3,
+    r_star: f64,
+    m_star: f64,
+    v_c: DVec3,
+    dt: f64,
+    spring: &mut DVec3,
+) -> ContactResult {
+    let a = (r_star * delta).sqrt();
+    let k_n = 4.0 / 3.0 * c.e_star * a;
+    let v_n = v_c.dot(n);
+    let v_t = v_c - v_n * n;
+    let eta_n = if c.damping_alpha > 0.0 {
+        c.damping_alpha * (m_star * k_n).sqrt()
+    } else {
+        0.0
+    };
+    let f_n = k_n * delta - eta_n * v_n;
+    let k_t = 8.0 * c.g_star * a;
+    let mut s = *spring - spring.dot(n) * n + (k_t * dt) * v_t;
+    let mut f_t = s + (tangential_damping_ratio * eta_n) * v_t;
+    let cap = c.friction * f_n.max(0.0);
+    let f_t2 = f_t.length_squared();
+    if f_t2 > cap * cap {
+        f_t *= cap / f_t2.sqrt();
+        s = f_t;
+    }
+    *spring = s;
+    let force = f_t - f_n * n;
+    ContactResult {
+        force,
+        arm: n.cross(f_t),
+        area: std::f64::consts::PI * r_star * delta,
+    }
+}
+
+/// Counters and events of one chunk.
+#[derive(Default)]
+struct ChunkTally {
+    touching: u64,
+    begun: u64,
+    ended: Vec<ContactEnd>,
+    gains: Vec<AreaGain>,
+}
+
+impl ChunkTally {
+    /// Books a touching contact: counts a collision when it begins, keeps the largest area.
+    #[inline(always)]
+    fn touch(
+        &mut self,
+        h: &mut PairHistory,
+        area: f64,
+        i: usize,
+        partner: Partner,
+        record_gains: bool,
+    ) {
+        self.touching += 1;
+        if h.max_area == 0.0 {
+            self.begun += 1;
+        }
+        if area > h.max_area {
+            if record_gains {
+                self.gains.push(AreaGain {
+                    i: i as u32,
+                    partner,
+                    gain: area - h.max_area,
+                });
+            }
+            h.max_area = area;
+        }
+    }
+
+    /// Books a separated pair: the end of a collision if it was touching.
+    #[inline(always)]
+    fn separate(&mut self, h: &mut PairHistory, i: usize, partner: Partner, record_ends: bool) {
+        if h.max_area > 0.0 {
+            if record_ends {
+                self.ended.push(ContactEnd {
+                    i: i as u32,
+                    partner,
+                    max_area: h.max_area,
+                });
+            }
+            *h = PairHistory::default();
+        }
+    }
+}
+
+/// System: particle-particle and particle-wall contact forces, added to the particle forces and
+/// torques, with contact counters and (when asked for) contact events.
+#[allow(clippy::too_many_arguments)]
+pub fn hertz_mindlin(
+    model: Res<ContactModel>,
+    clock: Res<Clock>,
+    walls: Res<Walls>,
+    mut list: ResMut<NeighbourList>,
+    mut wall_history: ResMut<WallContactHistory>,
+    mut particles: ResMut<Particles>,
+    mut events: ResMut<ContactEvents>,
+    mut stats: ResMut<ContactStats>,
+) {
+    let p = &mut *particles;
+    let n = p.len();
+    let nw = walls.walls.len();
+    if wall_history.0.len() != n * nw {
+        wall_history.0 = vec![PairHistory::default(); n * nw];
+    }
+    let (dt, ratio, ns) = (
+        clock.dt,
+        model.tangential_damping_ratio,
+        model.species_count,
+    );
+    let (record_ends, record_gains) = (events.record_ends, events.record_area_gains);
+    events.ended.clear();
+    events.area_gains.clear();
+
+    // Pass 1: pair forces, one slot per list entry, rows in fixed chunks.
+    let ranges = chunk_ranges(n);
+    let list = &mut *list;
+    let bounds: Vec<usize> = ranges
+        .iter()
+        .map(|r| list.row_start[r.start] as usize)
+        .chain([list.partner.len()])
+        .collect();
+    let (row_start, partner) = (&list.row_start, &list.partner);
+    let (pos, vel, omega, radius, mass, species) = (
+        &p.position,
+        &p.velocity,
+        &p.angular_velocity,
+        &p.radius,
+        &p.mass,
+        &p.species,
+    );
+    let pair_tallies: Vec<ChunkTally> = split_at_bounds(&mut list.history, &bounds)
+        .into_iter()
+        .zip(split_at_bounds(&mut list.pair_force, &bounds))
+        .zip(ranges.clone())
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|((hist, forces), rows)| {
+            let mut tally = ChunkTally::default();
+            let base = row_start[rows.start] as usize;
+            for i in rows {
+                let (xi, vi, wi, ri, mi) = (pos[i], vel[i], omega[i], radius[i], mass[i]);
+                let row_coeffs = &model.pair[species[i] as usize * ns..];
+                for k in row_start[i] as usize..row_start[i + 1] as usize {
+                    let j = partner[k] as usize;
+                    let (h, out) = (&mut hist[k - base], &mut forces[k - base]);
+                    let d = pos[j] - xi;
+                    let dist2 = d.length_squared();
+                    let rj = radius[j];
+                    let rsum = ri + rj;
+                    if dist2 >= rsum * rsum {
+                        tally.separate(h, i, Partner::Particle(j as u32), record_ends);
+                        *out = PairForce::default();
+                        continue;
+                    }
+                    let dist = dist2.sqrt();
+                    let nrm = d / dist;
+                    let v_c = vel[j] - vi - (ri * wi + rj * omega[j]).cross(nrm);
+                    let r_star = ri * rj / rsum;
+                    let m_star = mi * mass[j] / (mi + mass[j]);
+                    let c = &row_coeffs[species[j] as usize];
+                    let res = hertz_mindlin_force(
+                        c,
+                        ratio,
+                        rsum - dist,
+                        nrm,
+                        r_star,
+                        m_star,
+                        v_c,
+                        dt,
+                        &mut h.tangential_force,
+                    );
+                    tally.touch(h, res.area, i, Partner::Particle(j as u32), record_gains);
+                    *out = PairForce {
+                        force: res.force,
+                        arm: res.arm,
+                    };
+                }
+            }
+            tally
+        })
+        .collect();
+
+    // Pass 2: per particle, gather the pair forces in list order and add the wall contacts.
+    let (column_start, column_pair, pair_force) =
+        (&list.column_start, &list.column_pair, &list.pair_force);
+    let particle_bounds: Vec<usize> = ranges.iter().map(|r| r.start).chain([n]).collect();
+    let wall_bounds: Vec<usize> = particle_bounds.iter().map(|b| b * nw).collect();
+    let walls = &walls.walls;
+    let wall_tallies: Vec<ChunkTally> = split_at_bounds(&mut p.force, &particle_bounds)
+        .into_iter()
+        .zip(split_at_bounds(&mut p.torque, &particle_bounds))
+        .zip(split_at_bounds(&mut wall_history.0, &wall_bounds))
+        .zip(ranges)
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|(((force, torque), whist), rows)| {
+            let mut tally = ChunkTally::default();
+            let base = rows.start;
+            for i in rows {
+                let mut f = DVec3::ZERO;
+                let mut arm = DVec3::ZERO;
+                for pf in &pair_force[row_start[i] as usize..row_start[i + 1] as usize] {
+                    f += pf.force;
+                    arm += pf.arm;
+                }
+                for &k in &column_pair[column_start[i] as usize..column_start[i + 1] as usize] {
+                    let pf = &pair_force[k as usize];
+                    f -= pf.force;
+                    arm += pf.arm;
+                }
+                let (xi, ri) = (pos[i], radius[i]);
+                for (w, wall) in walls.iter().enumerate() {
+                    let h = &mut whist[(i - base) * nw + w];
+                    let delta = ri - wall.distance(xi);
+                    if delta <= 0.0 {
+                        tally.separate(h, i, Partner::Wall(w as u16), record_ends);
+                        continue;
+                    }
+                    let nrm = -wall.normal;
+                    let v_c = -(vel[i] + ri * omega[i].cross(nrm));
+                    let c = &model.wall[species[i] as usize * nw + w];
+                    let res = hertz_mindlin_force(
+                        c,
+                        ratio,
+                        delta,
+                        nrm,
+                        ri,
+                        mass[i],
+                        v_c,
+                        dt,
+                        &mut h.tangential_force,
+                    );
+                    tally.touch(h, res.area, i, Partner::Wall(w as u16), record_gains);
+                    f += res.force;
+                    arm += res.arm;
+                }
+                force[i - base] += f;
+                torque[i - base] += ri * arm;
+            }
+            tally
+        })
+        .collect();
+
+    stats.particle_contacts = 0;
+    stats.wall_contacts = 0;
+    for t in pair_tallies {
+        stats.particle_contacts += t.touching;
+        stats.particle_collisions += t.begun;
+        events.ended.extend(t.ended);
+        events.area_gains.extend(t.gains);
+    }
+    for t in wall_tallies {
+        stats.wall_contacts += t.touching;
+        stats.wall_collisions += t.begun;
+        events.ended.extend(t.ended);
+        events.area_gains.extend(t.gains);
+    }
+}

@@ -1,0 +1,248 @@
+//! `di_felice_drag`: gas-particle forces of model A (SPEC section 5) and their momentum source.
+//!
+//! On each particle, with u the interstitial gas velocity and eps, rho_g interpolated to the
+//! particle centre (cloud-in-cell, see `field`):
+//!
+//!   f_d = 0.5 C_d rho_g (pi d^2/4) eps^2 |u - v| (u - v) eps^(-chi) = beta_p (u - v),
+//!   Re = rho_g d eps |u - v| / mu_g,  C_d = (0.63 + 4.8/sqrt(Re))^2,
+//!   chi = 3.7 - 0.65 exp(-(1.5 - log10 Re)^2 / 2),
+//!   beta_p = (pi/8) mu_g d eps^(1-chi) (0.63 sqrt(Re) + 4.8)^2   [kg/s]  (finite as Re -> 0),
+//!
+//! plus the pressure-gradient force f_p = -V_p grad p (grad p interpolated from the faces).
+//!
+//! Coupling, at every gas step (see `solver`): beta_p is evaluated with the slip of the old gas
+//! velocity (Picard linearisation) and spread onto the velocity faces with the same weights w_pf
+//! that interpolate u to the particle; the gas solves its momentum with the drag implicit; then
+//! f_d = beta_p (u_new(x_p) - v_p) is recomputed from the new gas velocity, so that the sum of the
+//! particle drag equals minus the sum of the gas momentum sources to round-off. The forces are held
+//! and added to the particles on every DEM step until the next gas step.
+
+use super::field::GasField;
+use crate::parallel::CHUNK;
+use crate::state::Particles;
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the `di_felice_drag` system.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DiFeliceParams {
+    /// Apply the pressure-gradient force f_p = -V_p grad p (model A).
+    pub pressure_gradient_force: bool,
+    /// Give the gas the equal and opposite drag (two-way coupling); false: one-way (the gas does
+    /// not feel the particles' drag, only their volume).
+    pub two_way: bool,
+}
+
+impl Default for DiFeliceParams {
+    fn default() -> Self {
+        DiFeliceParams {
+            pressure_gradient_force: true,
+            two_way: true,
+        }
+    }
+}
+
+/// The gas forces on every particle of the last gas step, applied on every DEM step.
+#[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GasParticleForces {
+    /// Linearised drag coefficient beta_p [kg/s].
+    pub beta: Vec<f64>,
+    /// Drag f_d [N].
+    pub drag: Vec<DVec3>,
+    /// Pressure-gradient force f_p [N].
+    pub pressure: Vec<DVec3>,
+}
+
+impl GasParticleForces {
+    fn resize(&mut self, n: usize) {
+        self.beta.resize(n, 0.0);
+        self.drag.resize(n, DVec3::ZERO);
+        self.pressure.resize(n, DVec3::ZERO);
+    }
+
+    /// Sum of the particle drag forces (in particle order) [N].
+    pub fn total_drag(&self) -> DVec3 {
+        self.drag.iter().copied().sum()
+    }
+}
+
+/// Di Felice exponent chi(Re) [-] (3.7 in the Stokes limit).
+#[inline(always)]
+pub fn di_felice_chi(re: f64) -> f64 {
+    if re > 1e-300 {
+        let l = 1.5 - re.log10();
+        3.7 - 0.65 * (-0.5 * l * l).exp()
+    } else {
+        3.7
+    }
+}
+
+/// Drag coefficient C_d(Re) = (0.63 + 4.8/sqrt(Re))^2 [-].
+pub fn di_felice_cd(re: f64) -> f64 {
+    let s = 0.63 + 4.8 / re.sqrt();
+    s * s
+}
+
+/// Linearised Di Felice coefficient beta_p [kg/s] with f_d = beta_p (u - v), for a sphere of
+/// diameter `d` [m] at porosity `eps` with slip speed `slip` = |u - v| [m/s] in gas of density
+/// `rho` [kg/m^3] and viscosity `mu` [Pa s].
+#[inline(always)]
+pub fn di_felice_coefficient(d: f64, eps: f64, slip: f64, rho: f64, mu: f64) -> f64 {
+    let re = rho * d * eps * slip / mu;
+    let chi = if re > 1e-300 {
+        let l = 1.5 - re.ln() * std::f64::consts::LOG10_E;
+        3.7 - 0.65 * (-0.5 * l * l).exp()
+    } else {
+        3.7
+    };
+    let s = 0.63 * re.sqrt() + 4.8;
+    std::f64::consts::FRAC_PI_8 * mu * d * s * s * ((1.0 - chi) * eps.ln()).exp()
+}
+
+/// Di Felice drag f_d [N] on a sphere of diameter `d` with gas-minus-particle velocity `slip`.
+pub fn di_felice_force(d: f64, eps: f64, slip: DVec3, rho: f64, mu: f64) -> DVec3 {
+    di_felice_coefficient(d, eps, slip.length(), rho, mu) * slip
+}
+
+/// First half of the coupling at a gas step: beta_p of every particle from the current gas
+/// state, spread onto the faces (`drag_coefficient`, `drag_particle_momentum`; zero unless
+/// `two_way`). Parallel over the fixed particle chunks, each spreading into its own face
+/// buffers, which are then added in chunk order (deterministic on any thread count).
+pub fn drag_coefficients(
+    field: &mut GasField,
+    p: &Particles,
+    forces: &mut GasParticleForces,
+    two_way: bool,
+) {
+    let n = p.len();
+    forces.resize(n);
+    let f = &*field;
+    let grid = f.grid;
+    let mu = f.gas.viscosity;
+    let axes: Vec<usize> = (0..3).filter(|&a| grid.active(a)).collect();
+    let sizes: Vec<usize> = axes.iter().map(|&a| grid.faces(a)).collect();
+    // Per chunk: for each active axis, [sum w beta | sum w beta v] of length 2 faces(a).
+    let buffers: Vec<Vec<Vec<f64>>> = forces
+        .beta
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .map(|(c, betas)| {
+            let mut buf: Vec<Vec<f64>> = if two_way {
+                sizes.iter().map(|&m| vec![0.0; 2 * m]).collect()
+            } else {
+                Vec::new()
+            };
+            for (k, beta) in betas.iter_mut().enumerate() {
+                let i = c * CHUNK + k;
+                let (x, v) = (p.position[i], p.velocity[i]);
+                let cells = grid.cell_stencil(x);
+                let eps = cells.interpolate(&f.porosity);
+                let rho = cells.interpolate(&f.density);
+                let mut u = DVec3::ZERO;
+                let stencils = axes.iter().map(|&a| grid.face_stencil(a, x));
+                let stencils: [Option<super::field::Stencil>; 3] = {
+                    let mut s = [None; 3];
+                    for (slot, st) in s.iter_mut().zip(stencils) {
+                        *slot = Some(st);
+                    }
+                    s
+                };
+                for (q, &a) in axes.iter().enumerate() {
+                    u[a] = stencils[q].as_ref().unwrap().interpolate(&f.velocity[a]);
+                }
+                let b = di_felice_coefficient(2.0 * p.radius[i], eps, (u - v).length(), rho, mu);
+                *beta = b;
+                if two_way {
+                    for (q, &a) in axes.iter().enumerate() {
+                        let (sum_b, sum_bv) = buf[q].split_at_mut(sizes[q]);
+                        let st = stencils[q].as_ref().unwrap();
+                        let bv = b * v[a];
+                        st.for_each(|node, w| {
+                            sum_b[node] += w * b;
+                            sum_bv[node] += w * bv;
+                        });
+                    }
+                }
+            }
+            buf
+        })
+        .collect();
+    for a in 0..3 {
+        field.drag_coefficient[a].fill(0.0);
+        field.drag_particle_momentum[a].fill(0.0);
+    }
+    for buf in &buffers {
+        for (q, &a) in axes.iter().enumerate() {
+            let (sum_b, sum_bv) = buf[q].split_at(sizes[q]);
+            for (acc, x) in field.drag_coefficient[a].iter_mut().zip(sum_b) {
+                *acc += x;
+            }
+            for (acc, x) in field.drag_particle_momentum[a].iter_mut().zip(sum_bv) {
+                *acc += x;
+            }
+        }
+    }
+}
+
+/// Second half at a gas step, after the gas update: f_d = beta_p (u_new(x_p) - v_p) and
+/// f_p = -V_p grad p(x_p) for every particle.
+pub fn particle_forces(
+    field: &GasField,
+    p: &Particles,
+    forces: &mut GasParticleForces,
+    params: &DiFeliceParams,
+) {
+    let n = p.len();
+    forces.resize(n);
+    let f = field;
+    let grid = f.grid;
+    let with_pressure = params.pressure_gradient_force;
+    let GasParticleForces {
+        beta,
+        drag,
+        pressure,
+    } = forces;
+    drag.par_chunks_mut(CHUNK)
+        .zip(pressure.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(c, (fd, fp))| {
+            for k in 0..fd.len() {
+                let i = c * CHUNK + k;
+                let x = p.position[i];
+                let mut u = DVec3::ZERO;
+                let mut grad = DVec3::ZERO;
+                for a in (0..3).filter(|&a| grid.active(a)) {
+                    let s = grid.face_stencil(a, x);
+                    u[a] = s.interpolate(&f.velocity[a]);
+                    grad[a] = s.interpolate(&f.pressure_gradient[a]);
+                }
+                fd[k] = beta[i] * (u - p.velocity[i]);
+                fp[k] = if with_pressure {
+                    let r = p.radius[i];
+                    -(4.0 / 3.0 * std::f64::consts::PI * r * r * r) * grad
+                } else {
+                    DVec3::ZERO
+                };
+            }
+        });
+}
+
+/// System (every DEM step): adds the held gas forces f_d + f_p to the particle forces.
+pub fn apply_gas_forces(forces: Res<GasParticleForces>, mut particles: ResMut<Particles>) {
+    if forces.drag.len() != particles.len() {
+        return;
+    }
+    particles
+        .force
+        .par_chunks_mut(CHUNK)
+        .zip(forces.drag.par_chunks(CHUNK))
+        .zip(forces.pressure.par_chunks(CHUNK))
+        .for_each(|((f, d), q)| {
+            for k in 0..f.len() {
+                f[k] += d[k] + q[k];
+            }
+        });
+}

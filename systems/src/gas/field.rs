@@ -1,0 +1,487 @@
+//! The gas grid and the gas state as dense arrays in grid order ([`GasField`]), and the
+//! particle-to-grid weights shared by the porosity, the drag and its momentum source.
+//!
+//! Grid: `n = [nx, ny, nz]` cells of size `h = [dx, dy, dz]` over the column
+//! [0, width] x [0, height] x [0, depth] (quasi-2D: nz = 1 and dz = D, the cell depth). Cell
+//! (i, j, k) has index `i + nx (j + ny k)`. The grid is staggered (MAC): porosity, gas mass,
+//! density and pressure live at cell centres; velocity component a lives on the faces normal to
+//! axis a, face (i, j, k) of axis a lying at coordinate `i_a h_a` along a and at cell centres
+//! along the other axes, index `i + (nx + [a = 0]) (j + (ny + [a = 1]) k)`.
+//!
+//! Faces of axis y: j = 0 is the inlet (prescribed mass flux), j = ny the outlet (free, pressure
+//! p0 in a ghost cell above). Faces of axes x and z: the first and last are walls (u = 0); an axis
+//! with a single cell (x with nx = 1, z in quasi-2D) carries no velocity at all.
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// Molar gas constant R [J/(mol K)].
+pub const GAS_CONSTANT: f64 = 8.314_462_618;
+
+/// The uniform gas grid.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GasGrid {
+    /// Cells along x, y, z.
+    pub n: [usize; 3],
+    /// Cell size along x, y, z [m].
+    pub h: [f64; 3],
+    /// Lower corner of the grid [m] (quasi-2D: z0 = -D/2, so that the particle plane z = 0 is
+    /// the middle of the cell layer).
+    pub origin: DVec3,
+    /// 1/h [1/m].
+    pub inv_h: [f64; 3],
+}
+
+/// Weights of one axis of a cloud-in-cell stencil: up to two (index, weight) pairs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AxisWeights {
+    pub index: [usize; 2],
+    pub weight: [f64; 2],
+    /// 1 or 2 entries used.
+    pub len: usize,
+}
+
+impl AxisWeights {
+    /// Linear (tent) weights of coordinate `s` (in units of the node spacing, node m at s = m)
+    /// onto the nodes lo..=hi. Weight that would fall on a node outside the range is given to the
+    /// nearest node of the range, so that the weights always sum to 1 (conservative deposit).
+    #[inline(always)]
+    pub fn tent(s: f64, lo: usize, hi: usize) -> AxisWeights {
+        // Branches instead of floor(): floor is a libm call without SSE4.1.
+        if lo >= hi || s <= lo as f64 {
+            return AxisWeights {
+                index: [lo, lo],
+                weight: [1.0, 0.0],
+                len: 1,
+            };
+        }
+        if s >= hi as f64 {
+            return AxisWeights {
+                index: [hi, hi],
+                weight: [1.0, 0.0],
+                len: 1,
+            };
+        }
+        let i0 = s as usize; // s > lo >= 0: truncation is floor
+        let f = s - i0 as f64;
+        AxisWeights {
+            index: [i0, i0 + 1],
+            weight: [1.0 - f, f],
+            len: 2,
+        }
+    }
+}
+
+/// Cloud-in-cell weights of a point onto up to 8 nodes (cells, or the faces of one axis): the
+/// tensor product of three [`AxisWeights`] on a node array with strides (1, stride[0],
+/// stride[0] stride[1]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stencil {
+    pub axes: [AxisWeights; 3],
+    pub stride: [usize; 2],
+}
+
+impl Stencil {
+    /// Calls `f(node index, weight)` for every node of the stencil.
+    #[inline(always)]
+    pub fn for_each(&self, mut f: impl FnMut(usize, f64)) {
+        let [ax, ay, az] = &self.axes;
+        for c in 0..az.len {
+            for b in 0..ay.len {
+                let base = self.stride[0] * (ay.index[b] + self.stride[1] * az.index[c]);
+                let wbc = ay.weight[b] * az.weight[c];
+                for a in 0..ax.len {
+                    f(base + ax.index[a], ax.weight[a] * wbc);
+                }
+            }
+        }
+    }
+
+    /// Sum of w_k values[index_k].
+    #[inline(always)]
+    pub fn interpolate(&self, values: &[f64]) -> f64 {
+        let mut acc = 0.0;
+        self.for_each(|k, w| acc += w * values[k]);
+        acc
+    }
+
+    /// values[index_k] += w_k x.
+    #[inline(always)]
+    pub fn deposit(&self, values: &mut [f64], x: f64) {
+        self.for_each(|k, w| values[k] += w * x);
+    }
+
+    /// The (index, weight) pairs.
+    pub fn entries(&self) -> Vec<(usize, f64)> {
+        let mut v = Vec::with_capacity(8);
+        self.for_each(|k, w| v.push((k, w)));
+        v
+    }
+}
+
+impl GasGrid {
+    /// The grid of `n` cells over a column of the given extents; `quasi2d` centres the single
+    /// cell layer on z = 0.
+    pub fn new(n: [usize; 3], width: f64, height: f64, depth: f64, quasi2d: bool) -> GasGrid {
+        let n = if quasi2d { [n[0], n[1], 1] } else { n };
+        let h = [
+            width / n[0] as f64,
+            height / n[1] as f64,
+            depth / n[2] as f64,
+        ];
+        let origin = DVec3::new(0.0, 0.0, if quasi2d { -0.5 * depth } else { 0.0 });
+        GasGrid {
+            n,
+            h,
+            origin,
+            inv_h: h.map(|v| 1.0 / v),
+        }
+    }
+
+    pub fn cells(&self) -> usize {
+        self.n[0] * self.n[1] * self.n[2]
+    }
+
+    #[inline(always)]
+    pub fn cell(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.n[0] * (j + self.n[1] * k)
+    }
+
+    /// (i, j, k) of a cell index.
+    #[inline(always)]
+    pub fn coords(&self, c: usize) -> [usize; 3] {
+        [
+            c % self.n[0],
+            (c / self.n[0]) % self.n[1],
+            c / (self.n[0] * self.n[1]),
+        ]
+    }
+
+    /// Face counts of axis a: n with n_a + 1.
+    #[inline(always)]
+    pub fn face_dims(&self, a: usize) -> [usize; 3] {
+        let mut d = self.n;
+        d[a] += 1;
+        d
+    }
+
+    pub fn faces(&self, a: usize) -> usize {
+        let d = self.face_dims(a);
+        d[0] * d[1] * d[2]
+    }
+
+    #[inline(always)]
+    pub fn face(&self, a: usize, c: [usize; 3]) -> usize {
+        let d = self.face_dims(a);
+        c[0] + d[0] * (c[1] + d[1] * c[2])
+    }
+
+    /// Cell volume V = dx dy dz [m^3].
+    pub fn volume(&self) -> f64 {
+        self.h[0] * self.h[1] * self.h[2]
+    }
+
+    /// Area of a face of axis a [m^2].
+    pub fn area(&self, a: usize) -> f64 {
+        self.volume() / self.h[a]
+    }
+
+    /// Whether axis a carries a velocity: y always, x and z when they have two cells or more.
+    #[inline(always)]
+    pub fn active(&self, a: usize) -> bool {
+        a == 1 || self.n[a] >= 2
+    }
+
+    /// The faces of axis a whose velocity is solved (the others are walls or the inlet):
+    /// y: 1..=ny (the outlet is free), x and z: 1..=n-1.
+    #[inline(always)]
+    pub fn free_faces(&self, a: usize) -> (usize, usize) {
+        if a == 1 {
+            (1, self.n[1])
+        } else {
+            (1, self.n[a].saturating_sub(1))
+        }
+    }
+
+    /// Cell-centred cloud-in-cell weights of a point (conservative: they sum to 1).
+    #[inline(always)]
+    pub fn cell_stencil(&self, x: DVec3) -> Stencil {
+        let r = x - self.origin;
+        let axes = [
+            AxisWeights::tent(r.x * self.inv_h[0] - 0.5, 0, self.n[0] - 1),
+            AxisWeights::tent(r.y * self.inv_h[1] - 0.5, 0, self.n[1] - 1),
+            AxisWeights::tent(r.z * self.inv_h[2] - 0.5, 0, self.n[2] - 1),
+        ];
+        Stencil {
+            axes,
+            stride: [self.n[0], self.n[1]],
+        }
+    }
+
+    /// Weights of a point onto the free faces of axis a (they sum to 1; axis a must be active).
+    #[inline(always)]
+    pub fn face_stencil(&self, a: usize, x: DVec3) -> Stencil {
+        let r = (x - self.origin).to_array();
+        let (lo, hi) = self.free_faces(a);
+        let axis = |b: usize| {
+            let s = r[b] * self.inv_h[b];
+            if b == a {
+                AxisWeights::tent(s, lo, hi)
+            } else {
+                AxisWeights::tent(s - 0.5, 0, self.n[b] - 1)
+            }
+        };
+        let d = self.face_dims(a);
+        Stencil {
+            axes: [axis(0), axis(1), axis(2)],
+            stride: [d[0], d[1]],
+        }
+    }
+
+    /// Centre of cell c [m].
+    pub fn cell_centre(&self, c: usize) -> DVec3 {
+        let ijk = self.coords(c);
+        self.origin
+            + DVec3::new(
+                (ijk[0] as f64 + 0.5) * self.h[0],
+                (ijk[1] as f64 + 0.5) * self.h[1],
+                (ijk[2] as f64 + 0.5) * self.h[2],
+            )
+    }
+}
+
+/// Properties of the (ideal, isothermal) gas.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GasProperties {
+    /// Molar mass M [kg/mol].
+    pub molar_mass: f64,
+    /// Temperature T [K].
+    pub temperature: f64,
+    /// Dynamic viscosity mu_g [Pa s].
+    pub viscosity: f64,
+    /// Outlet pressure p0 [Pa].
+    pub outlet_pressure: f64,
+}
+
+impl Default for GasProperties {
+    fn default() -> Self {
+        GasProperties {
+            molar_mass: 0.0288,
+            temperature: 293.0,
+            viscosity: 1.8e-5,
+            outlet_pressure: 101_325.0,
+        }
+    }
+}
+
+impl GasProperties {
+    /// Isothermal sound speed squared c^2 = R T / M [m^2/s^2] (p = rho c^2).
+    pub fn sound_speed_squared(&self) -> f64 {
+        GAS_CONSTANT * self.temperature / self.molar_mass
+    }
+
+    /// Density at pressure p [kg/m^3].
+    pub fn density(&self, p: f64) -> f64 {
+        p / self.sound_speed_squared()
+    }
+}
+
+/// The gas state in grid order (struct of arrays). Cell arrays have `grid.cells()` entries, face
+/// arrays of axis a `grid.faces(a)`.
+#[derive(bevy_ecs::prelude::Resource, Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GasField {
+    pub grid: GasGrid,
+    pub gas: GasProperties,
+    /// Porosity eps seen by the gas (clamped from below, see `porosity`) [-].
+    pub porosity: Vec<f64>,
+    /// Porosity before the clamp [-] (diagnostics).
+    pub raw_porosity: Vec<f64>,
+    /// Gas mass per cell volume m = eps rho_g [kg/m^3]: the conserved variable.
+    pub mass: Vec<f64>,
+    /// Gas density rho_g = m / eps [kg/m^3].
+    pub density: Vec<f64>,
+    /// Pressure p = rho_g c^2 [Pa].
+    pub pressure: Vec<f64>,
+    /// Interstitial gas velocity component a on the faces of axis a [m/s].
+    pub velocity: [Vec<f64>; 3],
+    /// Sum over particles of w_pf beta_p on the faces of axis a [kg/s] (linearised drag).
+    pub drag_coefficient: [Vec<f64>; 3],
+    /// Sum over particles of w_pf beta_p v_p,a on the faces of axis a [N].
+    pub drag_particle_momentum: [Vec<f64>; 3],
+    /// Momentum source on the gas from the drag, -sum_p w_pf beta_p (u_f - v_p,a), on the faces of
+    /// axis a [N], of the last gas step.
+    pub momentum_source: [Vec<f64>; 3],
+    /// Pressure gradient component a on the faces of axis a [Pa/m] (0 on walls and the inlet).
+    pub pressure_gradient: [Vec<f64>; 3],
+    /// Current superficial inlet velocity v_g [m/s].
+    pub inlet_velocity: f64,
+    /// Cumulative gas mass that entered at the base [kg].
+    pub mass_in: f64,
+    /// Cumulative gas mass that left at the top [kg].
+    pub mass_out: f64,
+    /// Gas time step dt_f [s] and its period in DEM steps.
+    pub dt: f64,
+    pub every: u64,
+    /// Gas steps done.
+    pub steps: u64,
+    /// Simulated time of the gas [s].
+    pub time: f64,
+    /// Largest acoustic Courant number dt_f (c + |u|) sqrt(sum 1/h^2) of the last step.
+    pub courant: f64,
+    /// False until the first gas step has set the initial state from the porosity.
+    pub initialized: bool,
+}
+
+impl GasField {
+    /// A column of gas at rest at p0 with eps = 1 (the state is initialised at the first step).
+    pub fn new(grid: GasGrid, gas: GasProperties, dt: f64, every: u64) -> GasField {
+        let nc = grid.cells();
+        let rho0 = gas.density(gas.outlet_pressure);
+        let faces = |a: usize| vec![0.0; grid.faces(a)];
+        GasField {
+            grid,
+            gas,
+            porosity: vec![1.0; nc],
+            raw_porosity: vec![1.0; nc],
+            mass: vec![rho0; nc],
+            density: vec![rho0; nc],
+            pressure: vec![gas.outlet_pressure; nc],
+            velocity: [faces(0), faces(1), faces(2)],
+            drag_coefficient: [faces(0), faces(1), faces(2)],
+            drag_particle_momentum: [faces(0), faces(1), faces(2)],
+            momentum_source: [faces(0), faces(1), faces(2)],
+            pressure_gradient: [faces(0), faces(1), faces(2)],
+            inlet_velocity: 0.0,
+            mass_in: 0.0,
+            mass_out: 0.0,
+            dt,
+            every,
+            steps: 0,
+            time: 0.0,
+            courant: 0.0,
+            initialized: false,
+        }
+    }
+
+    /// Total gas mass in the column sum m V [kg] (summed in cell order).
+    pub fn total_mass(&self) -> f64 {
+        self.mass.iter().sum::<f64>() * self.grid.volume()
+    }
+
+    /// Cell-centred gas velocity of cell c: the mean of its two faces per active axis [m/s].
+    pub fn cell_velocity(&self, c: usize) -> DVec3 {
+        let ijk = self.grid.coords(c);
+        let mut u = DVec3::ZERO;
+        for a in 0..3 {
+            if !self.grid.active(a) {
+                continue;
+            }
+            let mut hi = ijk;
+            hi[a] += 1;
+            u[a] = 0.5
+                * (self.velocity[a][self.grid.face(a, ijk)]
+                    + self.velocity[a][self.grid.face(a, hi)]);
+        }
+        u
+    }
+
+    /// Share of cell c in the drag momentum source: half of each interior face, all of a boundary
+    /// face (so that the cell values sum to the face total) [N].
+    pub fn cell_momentum_source(&self, c: usize) -> DVec3 {
+        let ijk = self.grid.coords(c);
+        let mut s = DVec3::ZERO;
+        for a in 0..3 {
+            if !self.grid.active(a) {
+                continue;
+            }
+            let mut hi = ijk;
+            hi[a] += 1;
+            let lo_share = if ijk[a] == 0 { 1.0 } else { 0.5 };
+            let hi_share = if ijk[a] + 1 == self.grid.n[a] {
+                1.0
+            } else {
+                0.5
+            };
+            s[a] = lo_share * self.momentum_source[a][self.grid.face(a, ijk)]
+                + hi_share * self.momentum_source[a][self.grid.face(a, hi)];
+        }
+        s
+    }
+
+    /// Sum of the drag momentum sources over all faces [N] (in face order).
+    pub fn total_momentum_source(&self) -> DVec3 {
+        DVec3::new(
+            self.momentum_source[0].iter().sum(),
+            self.momentum_source[1].iter().sum(),
+            self.momentum_source[2].iter().sum(),
+        )
+    }
+
+    /// Mean pressure of the cell row j [Pa].
+    pub fn row_pressure(&self, j: usize) -> f64 {
+        let g = &self.grid;
+        let mut s = 0.0;
+        for k in 0..g.n[2] {
+            for i in 0..g.n[0] {
+                s += self.pressure[g.cell(i, j, k)];
+            }
+        }
+        s / (g.n[0] * g.n[2]) as f64
+    }
+
+    /// Mean pressure on the inlet plane y = 0, extrapolated linearly from the first two rows [Pa].
+    pub fn inlet_pressure(&self) -> f64 {
+        if self.grid.n[1] < 2 {
+            return self.row_pressure(0);
+        }
+        1.5 * self.row_pressure(0) - 0.5 * self.row_pressure(1)
+    }
+
+    /// Pressure drop over the column: mean pressure on the inlet plane minus the outlet pressure
+    /// p0 (the pressure of the outlet plane by the boundary condition) [Pa].
+    pub fn pressure_drop(&self) -> f64 {
+        self.inlet_pressure() - self.gas.outlet_pressure
+    }
+
+    /// Mean pressure of the first cell row minus that of the last (the cell-row reading of the
+    /// pressure drop; misses half a row at each end) [Pa].
+    pub fn row_pressure_drop(&self) -> f64 {
+        self.row_pressure(0) - self.row_pressure(self.grid.n[1] - 1)
+    }
+
+    /// Mean porosity of the cells whose centre lies below `height` (the bed); 1 if there is none.
+    pub fn mean_porosity_below(&self, height: f64) -> f64 {
+        let g = &self.grid;
+        let rows = ((height - g.origin.y) / g.h[1] - 0.5).floor() as i64 + 1;
+        let rows = rows.clamp(0, g.n[1] as i64) as usize;
+        if rows == 0 {
+            return 1.0;
+        }
+        let mut s = 0.0;
+        for k in 0..g.n[2] {
+            for j in 0..rows {
+                for i in 0..g.n[0] {
+                    s += self.porosity[g.cell(i, j, k)];
+                }
+            }
+        }
+        s / (rows * g.n[0] * g.n[2]) as f64
+    }
+
+    /// Cell-centred cloud-in-cell interpolation of a cell array at x.
+    pub fn interpolate_cells(&self, values: &[f64], x: DVec3) -> f64 {
+        self.grid.cell_stencil(x).interpolate(values)
+    }
+
+    /// Gas velocity interpolated at x from the free faces [m/s].
+    pub fn interpolate_velocity(&self, x: DVec3) -> DVec3 {
+        let mut u = DVec3::ZERO;
+        for a in 0..3 {
+            if self.grid.active(a) {
+                u[a] = self.grid.face_stencil(a, x).interpolate(&self.velocity[a]);
+            }
+        }
+        u
+    }
+}

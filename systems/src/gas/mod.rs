@@ -1,0 +1,214 @@
+//! The gas phase (SPEC section 5): porosity, Di Felice drag with the pressure-gradient force
+//! (model A) and the isothermal compressible volume-averaged gas, two-way coupled.
+//!
+//! - [`field`]: the staggered grid and the gas state as dense arrays in grid order
+//!   ([`GasField`]), cloud-in-cell weights;
+//! - [`porosity`]: eps per cell from the particles (`porosity` system);
+//! - [`drag`]: Di Felice drag and f_p = -V_p grad p on the particles, the momentum source on the
+//!   gas (`di_felice_drag` system);
+//! - [`solver`]: the gas step (`gas` system).
+//!
+//! Multi-rate: the gas advances by dt_f = m dt every m DEM steps (m = `GasField::every`, chosen
+//! from the acoustic Courant condition or given). At those steps, in step order: the porosity is
+//! recomputed (phase `DragCoupling`), the gas steps with the drag implicit and the particle forces
+//! are recomputed from the new gas state (phase `GasUpdate`); on every DEM step the held forces
+//! are added to the particles (phase `DragCoupling`).
+//!
+//! Gas cells are also entities ([`GasCell`] with [`Porosity`], [`GasVelocity`], [`Pressure`],
+//! [`GasDensity`], [`MomentumSource`]): a mirror of the field written by
+//! [`sync_gas_components`] at the diagnostics rate.
+
+pub mod drag;
+pub mod field;
+pub mod porosity;
+pub mod solver;
+
+pub use drag::{
+    DiFeliceParams, GasParticleForces, apply_gas_forces, di_felice_coefficient, di_felice_force,
+};
+pub use field::{GasField, GasGrid, GasProperties};
+pub use porosity::{PorosityMapping, PorosityParams, update_porosity};
+pub use solver::{GasParams, SideWalls, advance, initialize};
+
+use crate::state::{Clock, Gravity, Particles};
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// A gas-cell entity: its index in grid order and its (i, j, k).
+#[derive(Component, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GasCell {
+    pub index: u32,
+    pub ijk: [u32; 3],
+}
+
+/// Porosity eps of the cell (as seen by the gas) [-].
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Porosity(pub f64);
+
+/// Interstitial gas velocity at the cell centre [m/s].
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GasVelocity(pub DVec3);
+
+/// Gas pressure [Pa].
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pressure(pub f64);
+
+/// Gas density rho_g [kg/m^3].
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GasDensity(pub f64);
+
+/// Drag momentum source on the gas of the cell, -sum of the particle drag attributed to it [N].
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MomentumSource(pub DVec3);
+
+/// Spawns one entity per gas cell (once; needs the [`GasField`]) and fills its components.
+pub fn spawn_gas_cells(world: &mut World) {
+    let Some(field) = world.get_resource::<GasField>() else {
+        return;
+    };
+    let grid = field.grid;
+    let existing = world.query::<&GasCell>().iter(world).count();
+    if existing == 0 {
+        world.spawn_batch((0..grid.cells()).map(|c| {
+            let ijk = grid.coords(c).map(|v| v as u32);
+            (
+                GasCell {
+                    index: c as u32,
+                    ijk,
+                },
+                Porosity::default(),
+                GasVelocity::default(),
+                Pressure::default(),
+                GasDensity::default(),
+                MomentumSource::default(),
+            )
+        }));
+    }
+    sync_gas_components(world);
+}
+
+type GasCellComponents<'a> = (
+    &'a GasCell,
+    &'a mut Porosity,
+    &'a mut GasVelocity,
+    &'a mut Pressure,
+    &'a mut GasDensity,
+    &'a mut MomentumSource,
+);
+
+/// Writes the gas field into the gas-cell components (call at the diagnostics rate).
+pub fn sync_gas_components(world: &mut World) {
+    world.resource_scope(|world, field: Mut<GasField>| {
+        let mut query = world.query::<GasCellComponents>();
+        for (cell, mut eps, mut u, mut p, mut rho, mut s) in query.iter_mut(world) {
+            let c = cell.index as usize;
+            eps.0 = field.porosity[c];
+            u.0 = field.cell_velocity(c);
+            p.0 = field.pressure[c];
+            rho.0 = field.density[c];
+            s.0 = field.cell_momentum_source(c);
+        }
+    });
+}
+
+/// Wall-clock time spent in the gas systems (instrumentation; not part of the state).
+#[derive(Resource, Clone, Copy, Debug, Default)]
+pub struct GasTimers {
+    /// Porosity updates [s].
+    pub porosity: f64,
+    /// Gas steps including the drag coefficients and particle forces [s].
+    pub gas: f64,
+    /// Adding the held forces on every DEM step [s].
+    pub apply: f64,
+    /// Gas steps timed.
+    pub gas_steps: u64,
+}
+
+/// One gas step at DEM time `t` without the ECS: inlet velocity from the schedule, first-step
+/// initialisation, drag coefficients, gas update, particle forces (`drag` given: coupled).
+pub fn coupled_gas_step(
+    field: &mut GasField,
+    params: &GasParams,
+    g: DVec3,
+    t: f64,
+    p: &Particles,
+    drag: Option<(&DiFeliceParams, &mut GasParticleForces)>,
+) {
+    let v_in = params.inlet_velocity_at(t);
+    if !field.initialized {
+        initialize(field, g, v_in);
+    }
+    match drag {
+        Some((d, forces)) => {
+            drag::drag_coefficients(field, p, forces, d.two_way);
+            advance(field, params.side_walls, g, v_in);
+            drag::particle_forces(field, p, forces, d);
+        }
+        None => advance(field, params.side_walls, g, v_in),
+    }
+}
+
+/// System (`porosity`, phase DragCoupling): recomputes the porosity at the gas steps.
+pub fn porosity_system(
+    clock: Res<Clock>,
+    params: Res<PorosityParams>,
+    p: Res<Particles>,
+    mut field: ResMut<GasField>,
+    timers: Option<ResMut<GasTimers>>,
+) {
+    if clock.step % field.every != 0 {
+        return;
+    }
+    let start = std::time::Instant::now();
+    update_porosity(&mut field, &p, &params);
+    if let Some(mut t) = timers {
+        t.porosity += start.elapsed().as_secs_f64();
+    }
+}
+
+/// System (`gas`, phase GasUpdate): one gas step every `GasField::every` DEM steps, coupled to
+/// the particles when the drag is installed.
+#[allow(clippy::too_many_arguments)]
+pub fn gas_system(
+    clock: Res<Clock>,
+    gravity: Option<Res<Gravity>>,
+    params: Res<GasParams>,
+    drag: Option<Res<DiFeliceParams>>,
+    forces: Option<ResMut<GasParticleForces>>,
+    p: Res<Particles>,
+    mut field: ResMut<GasField>,
+    timers: Option<ResMut<GasTimers>>,
+) {
+    if clock.step % field.every != 0 {
+        return;
+    }
+    let start = std::time::Instant::now();
+    let g = gravity.map_or(DVec3::ZERO, |g| g.0);
+    let mut forces = forces;
+    let coupling = match (drag.as_deref(), forces.as_deref_mut()) {
+        (Some(d), Some(f)) => Some((d, f)),
+        _ => None,
+    };
+    coupled_gas_step(&mut field, &params, g, clock.time(), &p, coupling);
+    if let Some(mut t) = timers {
+        t.gas += start.elapsed().as_secs_f64();
+        t.gas_steps += 1;
+    }
+}
+
+/// System (`di_felice_drag`, every DEM step): adds the held gas forces, timed.
+pub fn apply_gas_forces_timed(
+    forces: Res<GasParticleForces>,
+    particles: ResMut<Particles>,
+    timers: Option<ResMut<GasTimers>>,
+) {
+    let start = std::time::Instant::now();
+    apply_gas_forces(forces, particles);
+    if let Some(mut t) = timers {
+        t.apply += start.elapsed().as_secs_f64();
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,103 @@
+//! `porosity`: the porosity eps of every gas cell from the particles (SPEC section 1).
+//!
+//! Each sphere's volume V_p = (4/3) pi R^3 is spread onto the cell centres around its centre with
+//! cloud-in-cell (tent, area/volume-weighted) weights that sum to 1, weight falling outside the
+//! grid going to the nearest cell: the solid volume given to the cells sums to the particles'
+//! volume exactly (conservative), and eps changes continuously as a particle moves.
+//!
+//! - `Volume` (default, SPEC choice): eps = 1 - sum_p w_pc V_p / (dx dy D), D the cell depth
+//!   (quasi-2D: D = the column depth; 3D: dz).
+//! - `Hoomans` (quasi-2D only): the disc areas pi R^2 are spread instead, eps_2D = 1 - sum w A_p /
+//!   (dx dy), and eps = 1 - 2/sqrt(pi sqrt 3) (1 - eps_2D)^1.5.
+//!
+//! The gas sees max(eps, min_porosity): a cell may be over-filled by the smoothing near dense
+//! packings (and eps -> 0 makes the drag eps^(1-chi) and p = m c^2/eps blow up); the default floor
+//! 0.3 lies below every real packing of equal spheres in the quasi-2D convention (hexagonal
+//! monolayer with D = d: eps = 1 - pi/(3 sqrt 3) = 0.395), so it acts only on smoothing artefacts.
+//! The raw value is kept in `GasField::raw_porosity`.
+
+use super::field::GasField;
+use crate::state::Particles;
+use bevy_ecs::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How the solid fraction of a cell is defined.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PorosityMapping {
+    /// eps = 1 - sum V_sphere / (dx dy D).
+    #[default]
+    Volume,
+    /// Hoomans et al.: eps = 1 - 2/sqrt(pi sqrt 3) (1 - eps_2D)^1.5 from the disc area fraction.
+    Hoomans,
+}
+
+/// Parameters of the `porosity` system.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PorosityParams {
+    pub mapping: PorosityMapping,
+    /// Lower bound on the porosity the gas sees [-].
+    pub min_porosity: f64,
+}
+
+impl Default for PorosityParams {
+    fn default() -> Self {
+        PorosityParams {
+            mapping: PorosityMapping::Volume,
+            min_porosity: 0.3,
+        }
+    }
+}
+
+impl PorosityParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.min_porosity > 0.0 && self.min_porosity < 1.0) {
+            return Err(format!(
+                "min_porosity must be in (0, 1), got {}",
+                self.min_porosity
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Hoomans mapping of a 2D (area) porosity to a 3D one.
+pub fn hoomans(eps_2d: f64) -> f64 {
+    let solid = (1.0 - eps_2d).max(0.0);
+    1.0 - 2.0 / (std::f64::consts::PI * 3f64.sqrt()).sqrt() * solid * solid.sqrt()
+}
+
+/// Solid volume (or, for `Hoomans`, disc area) deposited in every cell, serially in particle
+/// order (deterministic). Sums to the particles' total volume (area).
+pub fn deposit_solid(field: &GasField, p: &Particles, mapping: PorosityMapping) -> Vec<f64> {
+    let grid = field.grid;
+    let mut solid = vec![0.0; grid.cells()];
+    for i in 0..p.len() {
+        let r = p.radius[i];
+        let amount = match mapping {
+            PorosityMapping::Volume => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+            PorosityMapping::Hoomans => std::f64::consts::PI * r * r,
+        };
+        grid.cell_stencil(p.position[i]).deposit(&mut solid, amount);
+    }
+    solid
+}
+
+/// Sets `raw_porosity` and `porosity` of the field from the particles.
+pub fn update_porosity(field: &mut GasField, p: &Particles, params: &PorosityParams) {
+    let solid = deposit_solid(field, p, params.mapping);
+    let grid = field.grid;
+    let measure = match params.mapping {
+        PorosityMapping::Volume => grid.volume(),
+        PorosityMapping::Hoomans => grid.h[0] * grid.h[1],
+    };
+    for c in 0..grid.cells() {
+        let fraction = solid[c] / measure;
+        let eps = match params.mapping {
+            PorosityMapping::Volume => 1.0 - fraction,
+            PorosityMapping::Hoomans => hoomans(1.0 - fraction),
+        };
+        field.raw_porosity[c] = eps;
+        field.porosity[c] = eps.max(params.min_porosity);
+    }
+}

@@ -1,0 +1,461 @@
+//! `gas`: isothermal compressible volume-averaged gas (SPEC section 5, "model A") on a staggered
+//! grid, explicit acoustic step with the drag implicit.
+//!
+//! Equations, with m = eps rho_g the gas mass per cell volume and u the interstitial velocity:
+//!
+//!   dm/dt + div(m u) = 0,
+//!   m (du/dt + u . grad u) = -eps grad p + eps mu_g lap u + m g - F_pf / V,     p = (m/eps) R T / M,
+//!
+//! F_pf / V the drag of the particles in the control volume per volume (the viscous stress is
+//! simplified to eps mu_g lap u: the grad-eps and bulk terms are dropped; they matter little next
+//! to the drag in the bed and to the pressure term everywhere).
+//!
+//! One gas step of length dt_f (forward-backward, stable for dt_f c sqrt(sum 1/h_a^2) <= 1):
+//!
+//! 1. predictor on every free face: u* = u + dt_f (-eps_f dp/dx_a / m_f + g_a + mu eps_f lap u / m_f
+//!    - u . grad u) with the pressure of the old step; m_f, eps_f face averages, first-order upwind
+//!    convection;
+//! 2. implicit drag: m_f V u_new = m_f V u* - dt_f (B u_new - B_v), with B = sum_p w_pf beta_p and
+//!    B_v = sum_p w_pf beta_p v_p (see `drag`): u_new = (m_f V u* + dt_f B_v)/(m_f V + dt_f B); the
+//!    gas gets the momentum source S_f = -(B u_new - B_v), whose sum over the faces is exactly minus
+//!    the sum of the particles' drag beta_p (u_new(x_p) - v_p);
+//! 3. continuity with the new velocity, upwind mass flux m_up u on every face, rho_g v_g (v_g the
+//!    superficial inlet velocity, rho_g of the first cell) on the inlet; the mass that enters and
+//!    leaves is booked, so inflow - outflow = change of mass to round-off;
+//! 4. equation of state p = (m/eps) c^2, c^2 = R T/M, and the face pressure gradients.
+//!
+//! Boundaries: inlet at y = 0 (mass flux rho_g v_g, u_x = u_z = 0 there), outlet at y = h with a
+//! ghost cell holding p = 2 p0 - p_top (p0 on the outlet plane) and zero-gradient velocity, side
+//! walls u_n = 0 and no-slip (ghost -u) or free-slip (ghost u) for the tangential velocity.
+//! The initial state (at the first gas step, from the porosity of that step) is the discrete
+//! hydrostatic balance of every face with p0 on the outlet plane and u_y = v_g/eps.
+
+use super::field::GasField;
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// Tangential gas velocity condition on the side walls.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SideWalls {
+    /// u_t = 0 on the wall (the default).
+    #[default]
+    NoSlip,
+    /// Zero tangential stress.
+    FreeSlip,
+}
+
+/// Parameters of the `gas` system.
+#[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GasParams {
+    /// Gas cells (nx, ny, nz); nz is ignored (1) in quasi-2D.
+    pub cells: (usize, usize, usize),
+    /// Superficial inlet velocity v_g [m/s] (when `schedule` is empty).
+    pub inlet_velocity: f64,
+    /// Piecewise-linear inlet schedule [(t [s], v_g [m/s])], times ascending; constant before the
+    /// first and after the last point. Empty: the constant `inlet_velocity`.
+    pub schedule: Vec<(f64, f64)>,
+    /// Tangential condition on the side walls.
+    pub side_walls: SideWalls,
+    /// Acoustic Courant number used to choose the gas period when `every` is 1.
+    pub cfl: f64,
+    /// Gas speed bound [m/s] added to c in the choice of the period.
+    pub max_gas_speed: f64,
+    /// Molar mass M [kg/mol].
+    pub molar_mass: f64,
+    /// Temperature T [K].
+    pub temperature: f64,
+    /// Viscosity mu_g [Pa s].
+    pub viscosity: f64,
+    /// Outlet pressure p0 [Pa].
+    pub outlet_pressure: f64,
+}
+
+impl Default for GasParams {
+    fn default() -> Self {
+        let g = super::field::GasProperties::default();
+        GasParams {
+            cells: (10, 80, 1),
+            inlet_velocity: 0.0,
+            schedule: Vec::new(),
+            side_walls: SideWalls::NoSlip,
+            cfl: 0.5,
+            max_gas_speed: 5.0,
+            molar_mass: g.molar_mass,
+            temperature: g.temperature,
+            viscosity: g.viscosity,
+            outlet_pressure: g.outlet_pressure,
+        }
+    }
+}
+
+impl GasParams {
+    pub fn properties(&self) -> super::field::GasProperties {
+        super::field::GasProperties {
+            molar_mass: self.molar_mass,
+            temperature: self.temperature,
+            viscosity: self.viscosity,
+            outlet_pressure: self.outlet_pressure,
+        }
+    }
+
+    /// Range checks (the message names the parameter).
+    pub fn validate(&self) -> Result<(), String> {
+        let (nx, ny, nz) = self.cells;
+        if nx < 1 || ny < 2 || nz < 1 {
+            return Err(format!(
+                "cells must be at least (1, 2, 1), got {:?}",
+                self.cells
+            ));
+        }
+        for (name, v) in [
+            ("molar_mass", self.molar_mass),
+            ("temperature", self.temperature),
+            ("viscosity", self.viscosity),
+            ("outlet_pressure", self.outlet_pressure),
+            ("cfl", self.cfl),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!("{name} must be > 0, got {v}"));
+            }
+        }
+        if self.cfl > 1.0 {
+            return Err(format!(
+                "cfl must be <= 1 (explicit acoustic step), got {}",
+                self.cfl
+            ));
+        }
+        if !(self.max_gas_speed >= 0.0) {
+            return Err(format!(
+                "max_gas_speed must be >= 0 [m/s], got {}",
+                self.max_gas_speed
+            ));
+        }
+        if !self.inlet_velocity.is_finite() {
+            return Err("inlet_velocity must be finite".into());
+        }
+        for w in self.schedule.windows(2) {
+            if !(w[1].0 >= w[0].0) {
+                return Err(format!(
+                    "schedule times must ascend, got {} after {}",
+                    w[1].0, w[0].0
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Superficial inlet velocity v_g(t) [m/s].
+    pub fn inlet_velocity_at(&self, t: f64) -> f64 {
+        let s = &self.schedule;
+        match s.len() {
+            0 => self.inlet_velocity,
+            _ if t <= s[0].0 => s[0].1,
+            _ if t >= s[s.len() - 1].0 => s[s.len() - 1].1,
+            _ => {
+                let k = s.partition_point(|&(ti, _)| ti <= t);
+                let ((t0, v0), (t1, v1)) = (s[k - 1], s[k]);
+                if t1 > t0 {
+                    v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+                } else {
+                    v1
+                }
+            }
+        }
+    }
+
+    /// Largest |v_g| of the run [m/s].
+    pub fn max_inlet_velocity(&self) -> f64 {
+        self.schedule
+            .iter()
+            .map(|&(_, v)| v.abs())
+            .fold(self.inlet_velocity.abs(), f64::max)
+    }
+}
+
+/// Acoustic limit factor sqrt(sum over active axes of 1/h_a^2) [1/m].
+pub fn inverse_length(grid: &super::field::GasGrid) -> f64 {
+    (0..3)
+        .filter(|&a| grid.active(a))
+        .map(|a| grid.h[a].powi(-2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Gas period in DEM steps from the acoustic condition dt_f (c + u_max) sqrt(sum 1/h^2) <= cfl.
+pub fn period_from_cfl(grid: &super::field::GasGrid, params: &GasParams, dt_dem: f64) -> u64 {
+    let c = params.properties().sound_speed_squared().sqrt();
+    let dt_max = params.cfl / ((c + params.max_gas_speed) * inverse_length(grid));
+    ((dt_max / dt_dem).floor() as u64).max(1)
+}
+
+/// Sets the initial gas state from the current porosity: discrete hydrostatic balance of every
+/// y-face (p0 on the outlet plane), u_y = v_in/eps_f on the free faces, u_x = u_z = 0.
+pub fn initialize(f: &mut GasField, g: DVec3, v_in: f64) {
+    let grid = f.grid;
+    let c2 = f.gas.sound_speed_squared();
+    let p0 = f.gas.outlet_pressure;
+    let (h, gy, ny) = (grid.h[1], g.y, grid.n[1]);
+    for k in 0..grid.n[2] {
+        for i in 0..grid.n[0] {
+            let top = grid.cell(i, ny - 1, k);
+            f.pressure[top] = p0 / (1.0 + gy * h / (2.0 * c2));
+            for j in (0..ny - 1).rev() {
+                let (lo, hi) = (grid.cell(i, j, k), grid.cell(i, j + 1, k));
+                let (el, er) = (f.porosity[lo], f.porosity[hi]);
+                let ef = 0.5 * (el + er);
+                f.pressure[lo] =
+                    f.pressure[hi] * (ef / h - 0.5 * er * gy / c2) / (ef / h + 0.5 * el * gy / c2);
+            }
+        }
+    }
+    for c in 0..grid.cells() {
+        f.density[c] = f.pressure[c] / c2;
+        f.mass[c] = f.porosity[c] * f.density[c];
+    }
+    for a in 0..3 {
+        f.velocity[a].fill(0.0);
+    }
+    let d = grid.face_dims(1);
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let lo = grid.cell(i, j.saturating_sub(1), k);
+                let hi = grid.cell(i, j.min(ny - 1), k);
+                let ef = 0.5 * (f.porosity[lo] + f.porosity[hi]);
+                f.velocity[1][grid.face(1, [i, j, k])] = v_in / ef;
+            }
+        }
+    }
+    f.inlet_velocity = v_in;
+    update_pressure_gradient(f);
+    f.initialized = true;
+}
+
+/// Pressure gradient on the free faces from the current pressure (0 elsewhere) [Pa/m].
+pub fn update_pressure_gradient(f: &mut GasField) {
+    let grid = f.grid;
+    let p0 = f.gas.outlet_pressure;
+    for a in 0..3 {
+        f.pressure_gradient[a].fill(0.0);
+        if !grid.active(a) {
+            continue;
+        }
+        let (lo, hi) = grid.free_faces(a);
+        let d = grid.face_dims(a);
+        for k in 0..d[2] {
+            for j in 0..d[1] {
+                for i in 0..d[0] {
+                    let c = [i, j, k];
+                    if c[a] < lo || c[a] > hi {
+                        continue;
+                    }
+                    let mut cl = c;
+                    cl[a] -= 1;
+                    let l = grid.cell(cl[0], cl[1], cl[2]);
+                    let dp = if c[a] == grid.n[a] {
+                        2.0 * (p0 - f.pressure[l])
+                    } else {
+                        f.pressure[grid.cell(i, j, k)] - f.pressure[l]
+                    };
+                    f.pressure_gradient[a][grid.face(a, c)] = dp / grid.h[a];
+                }
+            }
+        }
+    }
+}
+
+/// One gas step of length `f.dt` with superficial inlet velocity `v_in` and gravity `g` (see the
+/// module docs). The drag arrays `drag_coefficient` and `drag_particle_momentum` must hold this
+/// step's particle contributions (zero for a gas without particles).
+pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
+    let grid = f.grid;
+    let n = grid.n;
+    let dt = f.dt;
+    let vol = grid.volume();
+    let c2 = f.gas.sound_speed_squared();
+    let p0 = f.gas.outlet_pressure;
+    let rho0 = p0 / c2;
+    let mu = f.gas.viscosity;
+    let wall_ghost = match walls {
+        SideWalls::NoSlip => -1.0,
+        SideWalls::FreeSlip => 1.0,
+    };
+
+    // The porosity may have changed since the last step: the gas mass is kept (conservation), so
+    // density and pressure follow.
+    for c in 0..grid.cells() {
+        f.density[c] = f.mass[c] / f.porosity[c];
+        f.pressure[c] = f.density[c] * c2;
+    }
+
+    // Inlet faces carry the interstitial inlet velocity (a neighbour value of the first free face).
+    for k in 0..n[2] {
+        for i in 0..n[0] {
+            f.velocity[1][grid.face(1, [i, 0, k])] = v_in / f.porosity[grid.cell(i, 0, k)];
+        }
+    }
+
+    // 1 + 2: momentum predictor with the old pressure, then the implicit drag.
+    let mut new_u = f.velocity.clone();
+    let mut umax: f64 = 0.0;
+    for a in 0..3 {
+        f.momentum_source[a].fill(0.0);
+        if !grid.active(a) {
+            continue;
+        }
+        let d = grid.face_dims(a);
+        let stride = [1, d[0], d[0] * d[1]];
+        let (lo, hi) = grid.free_faces(a);
+        let range = |b: usize| if b == a { lo..hi + 1 } else { 0..n[b] };
+        let (ua, beta, bv) = (
+            &f.velocity[a],
+            &f.drag_coefficient[a],
+            &f.drag_particle_momentum[a],
+        );
+        for k in range(2) {
+            for j in range(1) {
+                for i in range(0) {
+                    let c = [i, j, k];
+                    let face = grid.face(a, c);
+                    let mut cl = c;
+                    cl[a] -= 1;
+                    let l = grid.cell(cl[0], cl[1], cl[2]);
+                    let top = c[a] == n[a];
+                    let (m_f, eps_f, dp) = if top {
+                        (f.mass[l], f.porosity[l], 2.0 * (p0 - f.pressure[l]))
+                    } else {
+                        let r = grid.cell(i, j, k);
+                        (
+                            0.5 * (f.mass[l] + f.mass[r]),
+                            0.5 * (f.porosity[l] + f.porosity[r]),
+                            f.pressure[r] - f.pressure[l],
+                        )
+                    };
+                    let u = ua[face];
+                    let u_lo = ua[face - stride[a]];
+                    let u_hi = if top { u } else { ua[face + stride[a]] };
+                    let inv_h2 = 1.0 / (grid.h[a] * grid.h[a]);
+                    let mut lap = (u_hi - 2.0 * u + u_lo) * inv_h2;
+                    let mut conv = u * if u > 0.0 { u - u_lo } else { u_hi - u } / grid.h[a];
+                    for b in 0..3 {
+                        if b == a || !grid.active(b) {
+                            continue;
+                        }
+                        let (ghost_lo, ghost_hi) = if b == 1 {
+                            (-u, u)
+                        } else {
+                            (wall_ghost * u, wall_ghost * u)
+                        };
+                        let u_m = if c[b] > 0 {
+                            ua[face - stride[b]]
+                        } else {
+                            ghost_lo
+                        };
+                        let u_p = if c[b] + 1 < n[b] {
+                            ua[face + stride[b]]
+                        } else {
+                            ghost_hi
+                        };
+                        lap += (u_p - 2.0 * u + u_m) / (grid.h[b] * grid.h[b]);
+                        // Transverse velocity at the face: mean of the b-faces of the adjacent cells.
+                        let ub_of = |cell: [usize; 3]| {
+                            let mut up = cell;
+                            up[b] += 1;
+                            f.velocity[b][grid.face(b, cell)] + f.velocity[b][grid.face(b, up)]
+                        };
+                        let ub = if top {
+                            0.5 * ub_of(cl)
+                        } else {
+                            0.25 * (ub_of(cl) + ub_of(c))
+                        };
+                        conv += ub * if ub > 0.0 { u - u_m } else { u_p - u } / grid.h[b];
+                    }
+                    let accel =
+                        -eps_f * dp / (grid.h[a] * m_f) + g[a] + mu * eps_f * lap / m_f - conv;
+                    let u_star = u + dt * accel;
+                    let inertia = m_f * vol;
+                    let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
+                    f.momentum_source[a][face] = -(beta[face] * u_new - bv[face]);
+                    new_u[a][face] = u_new;
+                    umax = umax.max(u_new.abs());
+                }
+            }
+        }
+    }
+    f.velocity = new_u;
+
+    // 3: continuity with the new velocity (upwind mass flux per unit area G = m_up u).
+    let mut dm = vec![0.0; grid.cells()];
+    let (mut inflow, mut outflow) = (0.0, 0.0);
+    for a in 0..3 {
+        if !grid.active(a) {
+            continue;
+        }
+        let d = grid.face_dims(a);
+        let inv_h = 1.0 / grid.h[a];
+        // Walls (x, z ends) carry no flux: only the interior faces and the y ends.
+        let range = |b: usize| {
+            if b == a {
+                if a == 1 { 0..n[a] + 1 } else { 1..n[a] }
+            } else {
+                0..d[b]
+            }
+        };
+        for k in range(2) {
+            for j in range(1) {
+                for i in range(0) {
+                    let c = [i, j, k];
+                    let u = f.velocity[a][grid.face(a, c)];
+                    let flux = if c[a] == 0 {
+                        let r = grid.cell(i, j, k);
+                        let g_in = f.density[r] * v_in;
+                        inflow += g_in;
+                        g_in
+                    } else {
+                        let mut cl = c;
+                        cl[a] -= 1;
+                        let l = grid.cell(cl[0], cl[1], cl[2]);
+                        if c[a] == n[a] {
+                            let g_out = if u >= 0.0 {
+                                f.mass[l] * u
+                            } else {
+                                f.porosity[l] * rho0 * u
+                            };
+                            outflow += g_out;
+                            g_out
+                        } else if u >= 0.0 {
+                            f.mass[l] * u
+                        } else {
+                            f.mass[grid.cell(i, j, k)] * u
+                        }
+                    };
+                    if c[a] > 0 {
+                        let mut cl = c;
+                        cl[a] -= 1;
+                        dm[grid.cell(cl[0], cl[1], cl[2])] -= flux * inv_h;
+                    }
+                    if c[a] < n[a] {
+                        dm[grid.cell(i, j, k)] += flux * inv_h;
+                    }
+                }
+            }
+        }
+    }
+    let area_y = grid.area(1);
+    f.mass_in += dt * area_y * inflow;
+    f.mass_out += dt * area_y * outflow;
+
+    // 4: equation of state and pressure gradients.
+    for c in 0..grid.cells() {
+        f.mass[c] += dt * dm[c];
+        f.density[c] = f.mass[c] / f.porosity[c];
+        f.pressure[c] = f.density[c] * c2;
+    }
+    update_pressure_gradient(f);
+    f.inlet_velocity = v_in;
+    f.courant = dt * (c2.sqrt() + umax) * inverse_length(&grid);
+    f.steps += 1;
+    f.time += dt;
+}

@@ -1,0 +1,163 @@
+//! Unit tests of the gas numerics (the physical checks of SPEC section 8 are in tests/gas.rs).
+
+use super::drag::*;
+use super::field::*;
+use super::porosity::*;
+use super::solver::*;
+use crate::state::{Material, Particles, Species};
+use glam::DVec3;
+
+fn species(radius: f64) -> Species {
+    Species {
+        name: "p".into(),
+        material: Material {
+            name: "m".into(),
+            youngs_modulus: 8.9e9,
+            poisson_ratio: 0.3,
+            density: 1500.0,
+            friction: 0.3,
+            work_function: 0.0,
+        },
+        radius,
+    }
+}
+
+/// A small deterministic pseudo-random sequence in [0, 1).
+fn lcg(state: &mut u64) -> f64 {
+    *state = state
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (*state >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn reference_grid() -> GasGrid {
+    GasGrid::new([10, 80, 1], 4e-3, 32e-3, 1e-4, true)
+}
+
+#[test]
+fn stencil_weights_sum_to_one_everywhere_including_walls() {
+    let g = reference_grid();
+    let mut s = 7;
+    for _ in 0..2000 {
+        let x = DVec3::new(lcg(&mut s) * 4e-3, lcg(&mut s) * 32e-3, 0.0);
+        let c = g.cell_stencil(x).entries();
+        assert!((c.iter().map(|e| e.1).sum::<f64>() - 1.0).abs() < 1e-14);
+        for a in [0, 1] {
+            let f = g.face_stencil(a, x).entries();
+            assert!((f.iter().map(|e| e.1).sum::<f64>() - 1.0).abs() < 1e-14);
+            let (lo, hi) = g.free_faces(a);
+            for &(index, _) in &f {
+                let along = if a == 0 { index % 11 } else { index / 10 };
+                assert!(along >= lo && along <= hi, "weight on a wall or inlet face");
+            }
+        }
+    }
+}
+
+#[test]
+fn porosity_deposit_is_conservative() {
+    let g = reference_grid();
+    let field = GasField::new(g, GasProperties::default(), 1e-6, 1);
+    let sp = species(5e-5);
+    let mut p = Particles::default();
+    let mut s = 11;
+    for i in 0..500 {
+        // Include centres within a radius of every wall.
+        let x = DVec3::new(
+            5e-5 + lcg(&mut s) * 3.9e-3,
+            5e-5 + lcg(&mut s) * 31.9e-3,
+            0.0,
+        );
+        p.push(i, 0, &sp, 5e-5, x);
+    }
+    let solid = deposit_solid(&field, &p, PorosityMapping::Volume);
+    let total: f64 = solid.iter().sum();
+    let expected = 500.0 * 4.0 / 3.0 * std::f64::consts::PI * 5e-5f64.powi(3);
+    // Sum of 500 products of weights summing to 1: a few ulps per particle.
+    assert!(
+        (total - expected).abs() < 1e-12 * expected,
+        "{total} vs {expected}"
+    );
+}
+
+#[test]
+fn hoomans_mapping_limits() {
+    assert_eq!(hoomans(1.0), 1.0);
+    // Hexagonal disc packing (eps_2D = 1 - pi/(2 sqrt 3)) maps to 1 - 2/sqrt(pi sqrt3) (pi/(2 sqrt3))^1.5.
+    let e2 = 1.0 - std::f64::consts::PI / (2.0 * 3f64.sqrt());
+    let expected = 1.0 - 2.0 / (std::f64::consts::PI * 3f64.sqrt()).sqrt() * (1.0 - e2).powf(1.5);
+    assert!((hoomans(e2) - expected).abs() < 1e-15);
+    assert!((hoomans(e2) - 0.2595).abs() < 1e-3);
+}
+
+#[test]
+fn di_felice_coefficient_matches_the_force_law() {
+    let (d, mu) = (1e-4, 1.8e-5);
+    for &(eps, slip, rho) in &[(0.4, 0.01, 1.2), (0.9, 0.3, 1.2), (1.0, 2.0, 1.1)] {
+        let re: f64 = rho * d * eps * slip / mu;
+        let cd = (0.63 + 4.8 / re.sqrt()).powi(2);
+        let chi = 3.7 - 0.65 * (-(1.5 - re.log10()).powi(2) / 2.0).exp();
+        let f = 0.5 * cd * rho * std::f64::consts::PI * d * d / 4.0
+            * eps
+            * eps
+            * slip
+            * slip
+            * eps.powf(-chi);
+        let beta = di_felice_coefficient(d, eps, slip, rho, mu);
+        assert!(
+            (beta * slip - f).abs() < 1e-12 * f,
+            "eps {eps}: {} vs {f}",
+            beta * slip
+        );
+    }
+    // Stokes limit: beta -> (pi/8) 4.8^2 mu d eps^-2.7 (vs 3 pi mu d for Stokes at eps = 1, 4 % off).
+    let b0 = di_felice_coefficient(d, 0.5, 0.0, 1.2, mu);
+    assert!(
+        (b0 - std::f64::consts::FRAC_PI_8 * 23.04 * mu * d * 0.5f64.powf(-2.7)).abs() < 1e-12 * b0
+    );
+}
+
+#[test]
+fn schedule_is_piecewise_linear() {
+    let p = GasParams {
+        schedule: vec![(0.0, 0.0), (1.0, 0.02), (2.0, 0.0)],
+        ..Default::default()
+    };
+    assert_eq!(p.inlet_velocity_at(-1.0), 0.0);
+    assert!((p.inlet_velocity_at(0.5) - 0.01).abs() < 1e-15);
+    assert!((p.inlet_velocity_at(1.5) - 0.01).abs() < 1e-15);
+    assert_eq!(p.inlet_velocity_at(3.0), 0.0);
+    assert_eq!(p.max_inlet_velocity(), 0.02);
+}
+
+#[test]
+fn hydrostatic_initial_state_is_discretely_steady() {
+    let g = reference_grid();
+    let params = GasParams::default();
+    let dt = 0.4 / ((params.properties().sound_speed_squared().sqrt()) * inverse_length(&g));
+    let mut f = GasField::new(g, params.properties(), dt, 1);
+    // A porosity step in the middle of the column: the balance must hold across it too.
+    for c in 0..g.cells() {
+        if g.coords(c)[1] < 30 {
+            f.porosity[c] = 0.45;
+        }
+    }
+    let grav = DVec3::new(0.0, -9.81, 0.0);
+    initialize(&mut f, grav, 0.0);
+    for _ in 0..200 {
+        advance(&mut f, SideWalls::NoSlip, grav, 0.0);
+    }
+    let umax = f
+        .velocity
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, u| m.max(u.abs()));
+    // Round-off of p ~ 1e5 Pa (1e-11 Pa) drives at most ~1e-11 m/s per step.
+    assert!(umax < 1e-8, "spurious velocity {umax}");
+    let head = f.pressure_drop();
+    let rho = f.gas.density(f.gas.outlet_pressure);
+    assert!(
+        (head - rho * 9.81 * 32e-3).abs() < 1e-3 * rho * 9.81 * 32e-3,
+        "head {head}"
+    );
+}

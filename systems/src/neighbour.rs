@@ -1,0 +1,266 @@
+//! Neighbour search: a cell grid and a half Verlet list with a skin, rebuilt only when the
+//! largest displacement since the last build exceeds half the skin.
+//!
+//! The list is stored in compressed rows: the partners j > i of particle i are
+//! `partner[row_start[i]..row_start[i+1]]`, sorted by j. Each entry carries the contact history of
+//! the pair ([`PairHistory`]), carried over across rebuilds, and the pair force of the current step
+//! ([`PairForce`]). The transpose (`column_start`, `column_pair`) lists, for every particle j, the
+//! pairs in which it is the second member, so that pair forces are gathered per particle in a fixed
+//! order without atomics (bit-identical on any thread count).
+
+use crate::parallel::{map_chunks, max_chunks};
+use crate::state::Particles;
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// History of one contact (particle-particle or particle-wall).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PairHistory {
+    /// Incremental Mindlin tangential spring: tangential force on particle i [N].
+    pub tangential_force: DVec3,
+    /// Largest contact area S_m of the current collision [m^2]; 0 when not touching.
+    pub max_area: f64,
+}
+
+/// Pair force of the current step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PairForce {
+    /// Force on the first particle i [N] (the second gets minus this).
+    pub force: DVec3,
+    /// n x F [N], with n the unit vector from i to j: torque on i is R_i n x F, on j R_j n x F.
+    pub arm: DVec3,
+}
+
+/// The half Verlet list with contact history (see the module docs).
+#[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NeighbourList {
+    /// Skin distance [m] added to the contact distance R_i + R_j.
+    pub skin: f64,
+    pub row_start: Vec<u32>,
+    pub partner: Vec<u32>,
+    pub history: Vec<PairHistory>,
+    pub pair_force: Vec<PairForce>,
+    pub column_start: Vec<u32>,
+    pub column_pair: Vec<u32>,
+    /// Positions at the last build [m].
+    pub reference_position: Vec<DVec3>,
+    /// Number of builds so far.
+    pub builds: u64,
+}
+
+impl NeighbourList {
+    pub fn new(skin: f64) -> Self {
+        NeighbourList {
+            skin,
+            ..Default::default()
+        }
+    }
+
+    /// True when the list is empty or some particle moved more than skin/2 since the last build.
+    pub fn needs_rebuild(&self, p: &Particles) -> bool {
+        if self.reference_position.len() != p.len() {
+            return true;
+        }
+        let half_skin = 0.5 * self.skin;
+        max_chunks(p.len(), |i| {
+            (p.position[i] - self.reference_position[i]).length_squared()
+        }) > half_skin * half_skin
+    }
+
+    /// Rebuilds the list on a cell grid of cell size 2 R_max + skin, keeping the history of the
+    /// pairs that were already listed.
+    pub fn rebuild(&mut self, p: &Particles) {
+        let n = p.len();
+        let grid = CellGrid::new(
+            p,
+            2.0 * p.radius.iter().cloned().fold(0.0, f64::max) + self.skin,
+        );
+        let skin = self.skin;
+        let old_valid = self.row_start.len() == n + 1;
+        let (old_start, old_partner, old_history) = (&self.row_start, &self.partner, &self.history);
+        let chunks = map_chunks(n, |range| {
+            let mut counts = Vec::with_capacity(range.len());
+            let mut partners = Vec::new();
+            let mut histories = Vec::new();
+            let mut candidates = Vec::new();
+            for i in range {
+                candidates.clear();
+                let (xi, ri) = (p.position[i], p.radius[i]);
+                grid.for_each_near(xi, |j| {
+                    if j > i {
+                        let reach = ri + p.radius[j] + skin;
+                        if (p.position[j] - xi).length_squared() < reach * reach {
+                            candidates.push(j as u32);
+                        }
+                    }
+                });
+                candidates.sort_unstable();
+                let (mut k, end) = if old_valid {
+                    (old_start[i] as usize, old_start[i + 1] as usize)
+                } else {
+                    (0, 0)
+                };
+                for &j in &candidates {
+                    while k < end && old_partner[k] < j {
+                        k += 1;
+                    }
+                    let h = if k < end && old_partner[k] == j {
+                        old_history[k]
+                    } else {
+                        PairHistory::default()
+                    };
+                    partners.push(j);
+                    histories.push(h);
+                }
+                counts.push(candidates.len() as u32);
+            }
+            (counts, partners, histories)
+        });
+        let mut row_start = Vec::with_capacity(n + 1);
+        row_start.push(0u32);
+        let mut partner = Vec::new();
+        let mut history = Vec::new();
+        for (counts, partners, histories) in chunks {
+            for c in counts {
+                row_start.push(row_start.last().unwrap() + c);
+            }
+            partner.extend(partners);
+            history.extend(histories);
+        }
+        self.column_start = vec![0; n + 1];
+        for &j in &partner {
+            self.column_start[j as usize + 1] += 1;
+        }
+        for j in 0..n {
+            self.column_start[j + 1] += self.column_start[j];
+        }
+        let mut fill = self.column_start.clone();
+        self.column_pair = vec![0; partner.len()];
+        for (k, &j) in partner.iter().enumerate() {
+            self.column_pair[fill[j as usize] as usize] = k as u32;
+            fill[j as usize] += 1;
+        }
+        self.pair_force = vec![PairForce::default(); partner.len()];
+        self.row_start = row_start;
+        self.partner = partner;
+        self.history = history;
+        self.reference_position.clone_from(&p.position);
+        self.builds += 1;
+    }
+
+    /// The ongoing contacts held by each particle, for the component mirror.
+    pub fn contact_records(&self, p: &Particles) -> Vec<Vec<crate::components::ContactRecord>> {
+        (0..p.len())
+            .map(|i| {
+                if self.row_start.len() != p.len() + 1 {
+                    return Vec::new();
+                }
+                (self.row_start[i] as usize..self.row_start[i + 1] as usize)
+                    .filter(|&k| self.history[k].max_area > 0.0)
+                    .map(|k| crate::components::ContactRecord {
+                        partner_id: p.id[self.partner[k] as usize],
+                        tangential_force: self.history[k].tangential_force,
+                        max_area: self.history[k].max_area,
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// A uniform cell grid over the particles' bounding box, particles sorted by cell.
+pub struct CellGrid {
+    origin: DVec3,
+    inv_cell: f64,
+    dims: [usize; 3],
+    cell_start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl CellGrid {
+    /// Bins the particle centres into cells of size at least `cell` [m] (enlarged when the
+    /// bounding box would need more than 8 n + 64 cells, e.g. after a particle escaped).
+    pub fn new(p: &Particles, cell: f64) -> Self {
+        let n = p.len();
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        for x in &p.position {
+            lo = lo.min(*x);
+            hi = hi.max(*x);
+        }
+        if n == 0 {
+            lo = DVec3::ZERO;
+            hi = DVec3::ZERO;
+        }
+        let extent = hi - lo;
+        let mut cell = cell.max(1e-300);
+        let count = |c: f64| -> [usize; 3] {
+            [0, 1, 2].map(|k| ((extent[k] / c).floor() as usize + 1).max(1))
+        };
+        let mut dims = count(cell);
+        while dims[0] * dims[1] * dims[2] > 8 * n + 64 {
+            cell *= 1.5;
+            dims = count(cell);
+        }
+        let inv_cell = 1.0 / cell;
+        let mut grid = CellGrid {
+            origin: lo,
+            inv_cell,
+            dims,
+            cell_start: vec![0; dims[0] * dims[1] * dims[2] + 1],
+            items: vec![0; n],
+        };
+        let cells: Vec<usize> = p
+            .position
+            .iter()
+            .map(|x| grid.cell_of(grid.coords(*x)))
+            .collect();
+        for &c in &cells {
+            grid.cell_start[c + 1] += 1;
+        }
+        for c in 0..grid.cell_start.len() - 1 {
+            grid.cell_start[c + 1] += grid.cell_start[c];
+        }
+        let mut fill = grid.cell_start.clone();
+        for (i, &c) in cells.iter().enumerate() {
+            grid.items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        grid
+    }
+
+    fn coords(&self, x: DVec3) -> [usize; 3] {
+        let r = (x - self.origin) * self.inv_cell;
+        [0, 1, 2].map(|k| (r[k].max(0.0) as usize).min(self.dims[k] - 1))
+    }
+
+    fn cell_of(&self, c: [usize; 3]) -> usize {
+        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
+    }
+
+    /// Calls `f(j)` for every particle j in the 27 (9 in a flat grid) cells around `x`.
+    pub fn for_each_near(&self, x: DVec3, mut f: impl FnMut(usize)) {
+        let c = self.coords(x);
+        let range = |k: usize| c[k].saturating_sub(1)..=(c[k] + 1).min(self.dims[k] - 1);
+        for cz in range(2) {
+            for cy in range(1) {
+                let row = self.cell_of([0, cy, cz]);
+                let (a, b) = (
+                    row + c[0].saturating_sub(1),
+                    row + (c[0] + 1).min(self.dims[0] - 1),
+                );
+                for &j in &self.items[self.cell_start[a] as usize..self.cell_start[b + 1] as usize]
+                {
+                    f(j as usize);
+                }
+            }
+        }
+    }
+}
+
+/// System: rebuilds the neighbour list when needed.
+pub fn neighbour_grid(mut list: ResMut<NeighbourList>, p: Res<Particles>) {
+    if list.needs_rebuild(&p) {
+        list.rebuild(&p);
+    }
+}

@@ -1,0 +1,55 @@
+//! Fixed-chunk parallelism. Work is split into chunks whose boundaries depend only on the
+//! problem size (never on the thread count), and per-chunk results are combined in chunk order,
+//! so a run is bit-identical on 1 and on N threads.
+
+use rayon::prelude::*;
+use std::ops::Range;
+
+/// Particles per chunk of the parallel loops.
+pub const CHUNK: usize = 256;
+
+/// The chunk ranges of 0..n.
+pub fn chunk_ranges(n: usize) -> Vec<Range<usize>> {
+    (0..n.div_ceil(CHUNK))
+        .map(|c| c * CHUNK..((c + 1) * CHUNK).min(n))
+        .collect()
+}
+
+/// Runs `f` on every chunk of 0..n in parallel and returns the results in chunk order.
+pub fn map_chunks<T, F>(n: usize, f: F) -> Vec<T>
+where
+    T: Send,
+    F: Fn(Range<usize>) -> T + Sync + Send,
+{
+    chunk_ranges(n).into_par_iter().map(f).collect()
+}
+
+/// Splits `slice` into consecutive pieces at the ascending offsets `bounds` (first 0, last
+/// `slice.len()`), so that piece k is `bounds[k]..bounds[k+1]`.
+pub fn split_at_bounds<'a, T>(mut slice: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [T]> {
+    let mut pieces = Vec::with_capacity(bounds.len().saturating_sub(1));
+    for w in bounds.windows(2) {
+        let (head, tail) = slice.split_at_mut(w[1] - w[0]);
+        pieces.push(head);
+        slice = tail;
+    }
+    pieces
+}
+
+/// Sum of `f(i)` over 0..n, accumulated per chunk and then in chunk order (deterministic).
+pub fn sum_chunks<F>(n: usize, f: F) -> f64
+where
+    F: Fn(usize) -> f64 + Sync + Send,
+{
+    map_chunks(n, |r| r.map(&f).sum::<f64>()).into_iter().sum()
+}
+
+/// Maximum of `f(i)` over 0..n (0 for n = 0).
+pub fn max_chunks<F>(n: usize, f: F) -> f64
+where
+    F: Fn(usize) -> f64 + Sync + Send,
+{
+    map_chunks(n, |r| r.map(&f).fold(0.0, f64::max))
+        .into_iter()
+        .fold(0.0, f64::max)
+}

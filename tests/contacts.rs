@@ -1,0 +1,207 @@
+//! SPEC section 8 checks of the contact model: Hertz restitution and contact time
+//! (particle-particle and particle-wall), friction and the 5/7 rolling law, free fall.
+
+mod common;
+use common::*;
+use triboflow::systems::state::{ContactStats, Particles};
+
+const R: f64 = 5e-5;
+const E: f64 = 8.9e9;
+const NU: f64 = 0.3;
+const RHO: f64 = 1500.0;
+
+fn mass() -> f64 {
+    RHO * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3)
+}
+
+/// Hertz contact time t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) of an elastic impact at relative
+/// speed v (Johnson, Contact Mechanics, eq. 11.24; SPEC rounds the constant to 2.87).
+fn hertz_contact_time(m_star: f64, r_star: f64, e_star: f64, v: f64) -> f64 {
+    2.868 * (m_star * m_star / (r_star * e_star * e_star * v)).powf(0.2)
+}
+
+/// Steps an impact until the bodies separate; returns (contact time, velocities after).
+fn impact(case: &Case, dir: &std::path::Path) -> (f64, Particles) {
+    let mut sim = case.build(dir);
+    let dt = sim.clock().dt;
+    let (mut touching_steps, mut touched) = (0u64, false);
+    for _ in 0..1_000_000 {
+        sim.step();
+        let s = *sim.world.resource::<ContactStats>();
+        if s.particle_contacts + s.wall_contacts > 0 {
+            touching_steps += 1;
+            touched = true;
+        } else if touched {
+            break;
+        }
+    }
+    assert!(touched, "the bodies never touched");
+    (touching_steps as f64 * dt, sim.particles().clone())
+}
+
+const CONTACT_SYSTEMS: &str =
+    r#"[(name: "neighbour_grid"), (name: "hertz_mindlin"), (name: "integration")]"#;
+
+#[test]
+fn hertz_particle_pair_is_elastic_with_the_hertz_contact_time() {
+    let dir = temp_dir();
+    let v = 0.5;
+    let rows = format!(
+        "{HEADER}{}{}",
+        row(1, [1e-3, 1e-3, 0.0], [v, 0.0, 0.0]),
+        row(2, [1e-3 + 2.0 * R + 1e-6, 1e-3, 0.0], [-v, 0.0, 0.0])
+    );
+    let case = Case {
+        rows: &rows,
+        systems: CONTACT_SYSTEMS,
+        time_step: "Fixed(2e-10)",
+        ..Default::default()
+    };
+    let (t_c, p) = impact(&case, dir.path());
+    let e_star = E / (2.0 * (1.0 - NU * NU));
+    let expected = hertz_contact_time(mass() / 2.0, R / 2.0, e_star, 2.0 * v);
+    // Restitution of an elastic Hertz impact is 1; leapfrog conserves energy to O(dt^2) and
+    // dt = t_c/2600 here, so 1e-3 (SPEC) is a loose bound.
+    let e = (p.velocity[1].x - p.velocity[0].x) / (2.0 * v);
+    assert!((e - 1.0).abs() < 1e-3, "restitution {e}");
+    // Contact time is resolved to one step (dt/t_c = 4e-4); 0.5 % covers that and the
+    // rounding of the Hertz constant.
+    assert!(
+        (t_c / expected - 1.0).abs() < 5e-3,
+        "contact time {t_c:e} s, Hertz {expected:e} s"
+    );
+}
+
+#[test]
+fn hertz_particle_wall_is_elastic_with_the_hertz_contact_time() {
+    let dir = temp_dir();
+    let v = 0.5;
+    let rows = format!("{HEADER}{}", row(1, [1e-3, R + 1e-6, 0.0], [0.0, -v, 0.0]));
+    let case = Case {
+        rows: &rows,
+        walls: r#"[(side: Bottom, material: "wall")]"#,
+        systems: CONTACT_SYSTEMS,
+        time_step: "Fixed(2e-10)",
+        ..Default::default()
+    };
+    let (t_c, p) = impact(&case, dir.path());
+    let e_star = E / (2.0 * (1.0 - NU * NU));
+    let expected = hertz_contact_time(mass(), R, e_star, v);
+    let e = p.velocity[0].y / v;
+    assert!((e - 1.0).abs() < 1e-3, "restitution {e}");
+    assert!(
+        (t_c / expected - 1.0).abs() < 5e-3,
+        "contact time {t_c:e} s, Hertz {expected:e} s"
+    );
+}
+
+#[test]
+fn tsuji_damping_gives_the_requested_restitution() {
+    // The Tsuji polynomial alpha(e) is a fit (LAMMPS `damping tsuji`); its restitution for a
+    // Hertz contact is within ~2 % of the requested e over 0.5..0.95.
+    let dir = temp_dir();
+    let v = 0.5;
+    let rows = format!("{HEADER}{}", row(1, [1e-3, R + 1e-6, 0.0], [0.0, -v, 0.0]));
+    let systems = r#"[(name: "neighbour_grid"), (name: "hertz_mindlin", params: (restitution: Some(0.7))), (name: "integration")]"#;
+    let case = Case {
+        rows: &rows,
+        walls: r#"[(side: Bottom, material: "wall")]"#,
+        systems,
+        time_step: "Fixed(2e-10)",
+        ..Default::default()
+    };
+    let (_, p) = impact(&case, dir.path());
+    let e = p.velocity[0].y / v;
+    assert!((e - 0.7).abs() < 0.02, "restitution {e}");
+}
+
+#[test]
+fn sliding_sphere_decelerates_at_mu_g_and_rolls_at_five_sevenths() {
+    let dir = temp_dir();
+    let (g, mu, v0) = (9.81, 0.3, 0.1);
+    // Rest the sphere at its static Hertz overlap delta = (m g / (4/3 E* sqrt(R)))^(2/3).
+    let e_star = E / (2.0 * (1.0 - NU * NU));
+    let delta = (mass() * g / (4.0 / 3.0 * e_star * R.sqrt())).powf(2.0 / 3.0);
+    let rows = format!(
+        "{HEADER}{}",
+        row(1, [0.5e-3, R - delta, 0.0], [v0, 0.0, 0.0])
+    );
+    let systems = r#"[(name: "neighbour_grid"), (name: "hertz_mindlin", params: (restitution: Some(0.5))), (name: "gravity"), (name: "integration")]"#;
+    let case = Case {
+        rows: &rows,
+        column: (0.1, 4e-3, 1e-4),
+        walls: r#"[(side: Bottom, material: "wall")]"#,
+        systems,
+        ..Default::default()
+    };
+    let mut sim = case.build(dir.path());
+    let dt = sim.clock().dt;
+    let speed_at = |sim: &mut triboflow::Simulation, t: f64| {
+        while sim.clock().time() < t {
+            sim.step();
+        }
+        sim.particles().velocity[0].x
+    };
+    // Slip lasts v0 / (3.5 mu g) = 9.7 ms; measure the deceleration between 1 and 6 ms.
+    let (v1, v2) = (speed_at(&mut sim, 1e-3), speed_at(&mut sim, 6e-3));
+    let decel = (v1 - v2) / 5e-3;
+    // The friction force is exactly mu F_n while slipping; F_n = m g up to the decaying normal
+    // oscillation, so the deceleration is mu g within 0.5 %.
+    assert!(
+        (decel / (mu * g) - 1.0).abs() < 5e-3,
+        "deceleration {decel} m/s^2, mu g = {}",
+        mu * g
+    );
+    // After rolling starts, v is 5/7 v0; average 10 ms of the residual tangential vibration.
+    let mut sum = 0.0;
+    let mut n = 0.0;
+    speed_at(&mut sim, 20e-3);
+    while sim.clock().time() < 30e-3 {
+        sim.step();
+        sum += sim.particles().velocity[0].x;
+        n += 1.0;
+    }
+    let v_final = sum / n;
+    // Rolling resistance is absent, so the classic law holds to the vibration's average: 0.5 %.
+    assert!(
+        (v_final / (5.0 / 7.0 * v0) - 1.0).abs() < 5e-3,
+        "rolling speed {v_final}, 5/7 v0 = {}",
+        5.0 / 7.0 * v0
+    );
+    let omega = sim.particles().angular_velocity[0].z;
+    assert!(
+        (-omega * R / v_final - 1.0).abs() < 1e-2,
+        "rolls without slip: omega R = {}, v = {v_final}",
+        -omega * R
+    );
+    assert!(dt > 0.0);
+}
+
+#[test]
+fn free_fall_follows_the_parabola() {
+    let dir = temp_dir();
+    let rows = format!("{HEADER}{}", row(1, [1e-3, 3e-3, 0.0], [0.0, 0.0, 0.0]));
+    let systems = r#"[(name: "neighbour_grid"), (name: "hertz_mindlin"), (name: "gravity"), (name: "integration")]"#;
+    let case = Case {
+        rows: &rows,
+        column: (4e-3, 0.1, 1e-4),
+        systems,
+        ..Default::default()
+    };
+    let mut sim = case.build(dir.path());
+    let dt = sim.clock().dt;
+    while sim.clock().time() < 0.01 {
+        sim.step();
+    }
+    let t = sim.clock().time();
+    let drop = 3e-3 - sim.particles().position[0].y;
+    // Leapfrog is exact for constant acceleration up to the half-step start: the drop is
+    // g t (t + dt)/2, i.e. a relative offset dt/t = 3.4e-6 from g t^2 / 2.
+    let expected = 0.5 * 9.81 * t * (t + dt);
+    assert!(
+        (drop / expected - 1.0).abs() < 1e-9,
+        "drop {drop}, expected {expected}"
+    );
+    assert!((drop / (0.5 * 9.81 * t * t) - 1.0).abs() < 1e-5);
+    assert!((sim.particles().velocity[0].y + 9.81 * t).abs() < 1e-9);
+}

@@ -1,0 +1,104 @@
+//! A corpus of bad scenario files (tests/bad_scenarios): each must give a clear error naming the
+//! file, the line, and what was expected, and never panic. Each file states its expected message
+//! and line in its first two comment lines (`// expect: ...`, `// line: N`).
+
+use std::path::Path;
+use triboflow::Registry;
+use triboflow::scenario::Scenario;
+
+#[test]
+fn every_bad_scenario_is_reported_at_its_line() {
+    let registry = Registry::builtin();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bad_scenarios");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let field = |key: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(key))
+                .unwrap_or_else(|| panic!("{}: no `{key}`", path.display()))
+                .trim()
+                .to_string()
+        };
+        let (expect, line): (String, usize) =
+            (field("// expect:"), field("// line:").parse().unwrap());
+        let result = std::panic::catch_unwind(|| Scenario::load(&path, &registry).map(|_| ()));
+        let err = result
+            .unwrap_or_else(|_| panic!("{} panicked", path.display()))
+            .expect_err(&format!("{} was accepted", path.display()));
+        let msg = err.to_string();
+        assert!(
+            msg.starts_with(&path.display().to_string()),
+            "{msg}: does not name the file"
+        );
+        assert!(
+            msg.contains(&expect),
+            "{}: expected `{expect}` in `{msg}`",
+            path.display()
+        );
+        assert_eq!(
+            err.line,
+            line,
+            "{}: reported at line {} ({msg})",
+            path.display(),
+            err.line
+        );
+        checked += 1;
+    }
+    assert!(checked >= 10, "only {checked} bad scenarios found");
+}
+
+#[test]
+fn shipped_scenarios_are_valid() {
+    let registry = Registry::builtin();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let mut files = vec![];
+    for dir in [root.clone(), root.join("pei2016")] {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "ron") {
+                files.push(p);
+            }
+        }
+    }
+    assert!(!files.is_empty());
+    for f in files {
+        Scenario::load(&f, &registry).unwrap_or_else(|e| panic!("{e}"));
+    }
+}
+
+#[test]
+fn set_overrides_reach_nested_parameters_and_reject_unknown_paths() {
+    let registry = Registry::builtin();
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/pei2016/deposit.ron");
+    let mut loaded = Scenario::load(&path, &registry).unwrap();
+    loaded
+        .scenario
+        .set("systems.hertz_mindlin.params.restitution=0.8", &registry)
+        .unwrap();
+    loaded.scenario.set("duration=0.25", &registry).unwrap();
+    loaded
+        .scenario
+        .set("species.0.radius=4e-5", &registry)
+        .unwrap();
+    let hm: &triboflow::systems::contact::HertzMindlinParams = loaded
+        .scenario
+        .system("hertz_mindlin")
+        .unwrap()
+        .params()
+        .unwrap();
+    assert_eq!(hm.restitution, Some(0.8));
+    assert_eq!(loaded.scenario.duration, 0.25);
+    assert_eq!(loaded.scenario.species[0].radius, 4e-5);
+    let err = loaded
+        .scenario
+        .set("systems.hertz_mindlin.params.stiffness=1", &registry)
+        .unwrap_err();
+    assert!(err.contains("no field `stiffness`"), "{err}");
+    let err = loaded
+        .scenario
+        .set("systems.hertz_mindlin.params.restitution=3", &registry)
+        .unwrap_err();
+    assert!(err.contains("restitution must be in (0, 1]"), "{err}");
+}

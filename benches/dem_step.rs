@@ -1,1 +1,65 @@
-fn main() {}
+//! Criterion benchmarks of the DEM step on the anchors' reference bed (../shared/bench/bed.csv,
+//! 2500 spheres; scenarios/bench/contacts.ron), on 1 and 2 threads, and of the ECS bookkeeping
+//! alone: a schedule of the same shape (four systems over the same resources, single-threaded
+//! executor, the same clock update) whose systems do no physics. Bookkeeping share of the step =
+//! `schedule_only` / `contacts_2500`.
+//!
+//! `cargo bench --bench dem_step`
+
+use bevy_ecs::prelude::*;
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::path::Path;
+use triboflow::scenario::Scenario;
+use triboflow::systems::neighbour::NeighbourList;
+use triboflow::systems::state::{Clock, ContactStats, Particles};
+use triboflow::{Registry, Simulation};
+
+fn bed() -> Option<Simulation> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/bench/contacts.ron");
+    let loaded = Scenario::load(&path, &Registry::builtin()).ok()?;
+    Simulation::new(&loaded).ok()
+}
+
+fn dem_step(c: &mut Criterion) {
+    let Some(mut sim) = bed() else {
+        eprintln!("../shared/bench/bed.csv not found: skipping the bed benchmarks");
+        return;
+    };
+    let n = sim.particles().len() as u64;
+    let mut group = c.benchmark_group("dem_step");
+    group.throughput(Throughput::Elements(n));
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        group.bench_function(format!("contacts_2500/{threads}_threads"), |b| {
+            pool.install(|| b.iter(|| sim.step()))
+        });
+    }
+    let mut schedule = Schedule::default();
+    schedule.set_executor(bevy_ecs::schedule::SingleThreadedExecutor::new());
+    schedule.add_systems(
+        (
+            |_l: ResMut<NeighbourList>, _p: Res<Particles>| {},
+            |_c: Res<Clock>,
+             _l: ResMut<NeighbourList>,
+             _p: ResMut<Particles>,
+             _s: ResMut<ContactStats>| {},
+            |_c: Res<Clock>, _p: ResMut<Particles>| {},
+            |_c: Res<Clock>| {},
+        )
+            .chain(),
+    );
+    let world = &mut sim.world;
+    group.bench_function("schedule_only", |b| {
+        b.iter(|| {
+            schedule.run(world);
+            world.resource_mut::<Clock>().step += 1;
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, dem_step);
+criterion_main!(benches);

@@ -65,6 +65,21 @@ enum Command {
     },
     /// List every registered system with its parameters, defaults and units.
     Systems,
+    /// Time a scenario's step loop (no outputs) and print
+    /// `bench=NAME threads=T particle_steps_per_s=X`.
+    Bench {
+        file: PathBuf,
+        /// Timed steps.
+        #[arg(long, default_value_t = 20000)]
+        steps: u64,
+        /// Untimed steps before (neighbour lists, caches).
+        #[arg(long, default_value_t = 1000)]
+        warmup: u64,
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
     /// Draw the figures and the Markdown summary of one or more runs.
     Report {
         run_dirs: Vec<PathBuf>,
@@ -162,6 +177,35 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
         } => {
             let mut sim = resume_simulation(&run_dir, until, registry)?;
             execute(&mut sim, &run_dir, threads, quiet)
+        }
+        Command::Bench {
+            file,
+            steps,
+            warmup,
+            threads,
+            set,
+        } => {
+            let loaded = load_scenario(&file, &set, None, registry)?;
+            let mut sim = Simulation::new(&loaded)?;
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads.max(1))
+                .build()?;
+            let seconds = pool.install(|| {
+                for _ in 0..warmup {
+                    sim.step();
+                }
+                let t0 = std::time::Instant::now();
+                for _ in 0..steps {
+                    sim.step();
+                }
+                t0.elapsed().as_secs_f64()
+            });
+            let rate = steps as f64 * sim.particles().len() as f64 / seconds;
+            println!(
+                "bench={} threads={threads} particle_steps_per_s={rate:.4e}",
+                loaded.scenario.name
+            );
+            Ok(())
         }
         Command::Systems => {
             print!("{}", registry.describe());

@@ -1,11 +1,11 @@
 //! Contact electrification and electrostatics: `condenser_charging`, `coulomb_cutoff`,
 //! `image_force` (SPEC sections 3 and 4; kernels in `triboflow_systems::charging` and
-//! `triboflow_systems::electrostatics`), their observables, and the whole-run benchmark
-//! `contacts_coulomb` on the reference bed.
+//! `triboflow_systems::electrostatics`), their observables, `initial_charge`, and the
+//! multi-rate error study of docs/charging.md.
 
 use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
-use anyhow::{Context, Result, bail};
-use std::path::Path;
+use anyhow::{Result, bail};
+use serde::{Deserialize, Serialize};
 use triboflow_systems::StepSet;
 use triboflow_systems::charging::{self, ChargeLedger, CondenserCharging, condenser_charging};
 use triboflow_systems::electrostatics::{
@@ -13,11 +13,12 @@ use triboflow_systems::electrostatics::{
 };
 use triboflow_systems::state::{ContactEvents, Particles, SpeciesTable};
 
-/// Registers `condenser_charging`, `coulomb_cutoff` and `image_force`.
+/// Registers `condenser_charging`, `coulomb_cutoff`, `image_force` and `initial_charge`.
 pub fn register(r: &mut Registry) {
     r.register::<CondenserCharging>()
         .register::<CoulombCutoff>()
-        .register::<ImageForce>();
+        .register::<ImageForce>()
+        .register::<InitialCharge>();
 }
 
 impl SystemPlugin for CondenserCharging {
@@ -51,7 +52,7 @@ impl SystemPlugin for CondenserCharging {
         ParamDoc {
             name: "timing",
             unit: "-",
-            doc: "per_collision (on contact end, dS = S_m) or incremental (on area gains)",
+            doc: "PerCollision (on contact end, dS = S_m) or Incremental (on area gains); aliases per_collision, incremental",
         },
         ParamDoc {
             name: "breakdown",
@@ -67,6 +68,11 @@ impl SystemPlugin for CondenserCharging {
             name: "relaxation_time",
             unit: "s",
             doc: "charge relaxation time tau (null: none)",
+        },
+        ParamDoc {
+            name: "area_scale",
+            unit: "-",
+            doc: "factor on contact areas; with stiffness_factor f use f^0.4 (real-modulus impact areas)",
         },
     ];
     const REQUIRES: &'static [&'static str] = &["hertz_mindlin"];
@@ -186,81 +192,51 @@ impl SystemPlugin for ImageForce {
     }
 }
 
-/// The `contacts_coulomb` benchmark scenario on the reference bed `bed_csv`: what
-/// `/work/shared/bench/lammps/in.coulomb` runs (Hertz + Mindlin, restitution 0.9 Tsuji, side walls
-/// and floor of the particle material, gravity, dt = 3.4e-8 s, Coulomb with a 500 um direct
-/// cut-off), with the Coulomb update period `every`.
-pub fn bench_scenario(bed_csv: &Path, every: u64) -> String {
-    format!(
-        r#"Scenario(
-    version: 1, name: "bench_contacts_coulomb", dimension: Quasi2d,
-    column: (width: 4e-3, height: 32e-3, depth: 1e-4),
-    materials: [(name: "particle", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3)],
-    species: [(name: "bed", material: "particle", radius: 5e-5)],
-    walls: [(side: Left, material: "particle"), (side: Right, material: "particle"), (side: Bottom, material: "particle")],
-    particles: Csv(path: "{}", species: Some("bed")),
-    time_step: Fixed(3.4e-8),
-    duration: 1.0,
-    systems: [
-        (name: "neighbour_grid", params: (skin: Some(1e-5))),
-        (name: "hertz_mindlin", params: (restitution: Some(0.9))),
-        (name: "coulomb_cutoff", every: {every}, params: (cutoff: Absolute(500e-6))),
-        (name: "gravity"),
-        (name: "integration"),
-    ],
-)"#,
-        bed_csv.display()
-    )
+/// `initial_charge`: sets every particle's charge once, when the run starts (a resumed run keeps
+/// its checkpointed charges): `odd_ids` [C] on particles with odd ids, `even_ids` [C] on even ids
+/// (the benchmark's +-1e-12 C). Overrides a `charge` column of the particle CSV.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InitialCharge {
+    /// Charge of the particles with odd ids [C].
+    pub odd_ids: f64,
+    /// Charge of the particles with even ids [C].
+    pub even_ids: f64,
 }
 
-/// Builds the benchmark simulation with charges +1e-12 C on odd ids and -1e-12 C on even ids.
-pub fn bench_simulation(bed_csv: &Path, every: u64) -> Result<crate::Simulation> {
-    let registry = Registry::builtin();
-    let text = bench_scenario(bed_csv, every);
-    let loaded = crate::Scenario::parse(
-        &text,
-        "bench_contacts_coulomb",
-        std::path::PathBuf::new(),
-        &registry,
-    )?;
-    let mut sim =
-        crate::Simulation::new(&loaded).context("building the contacts_coulomb benchmark")?;
-    let mut p = sim.world.resource_mut::<Particles>();
-    for k in 0..p.len() {
-        p.charge[k] = if p.id[k] % 2 == 1 { 1e-12 } else { -1e-12 };
+impl SystemPlugin for InitialCharge {
+    const NAME: &'static str = "initial_charge";
+    const STEP: StepSet = StepSet::ChargeTransfer;
+    const DOC: &'static str = "Sets the particle charges once at the start: odd_ids on odd particle ids, even_ids on even ids\n\
+        (overrides the particle file's charges; no per-step work).";
+    const PARAMS: &'static [ParamDoc] = &[
+        ParamDoc {
+            name: "odd_ids",
+            unit: "C",
+            doc: "charge of particles with an odd id",
+        },
+        ParamDoc {
+            name: "even_ids",
+            unit: "C",
+            doc: "charge of particles with an even id",
+        },
+    ];
+    fn validate(&self) -> Result<(), String> {
+        if self.odd_ids.is_finite() && self.even_ids.is_finite() {
+            Ok(())
+        } else {
+            Err("`odd_ids` and `even_ids` must be finite [C]".into())
+        }
     }
-    Ok(sim)
-}
-
-/// Whole-run benchmark: `steps` DEM steps of contacts + Coulomb (k = `every`) on the reference bed
-/// with `threads` worker threads (after 200 warm-up steps); returns particle-steps per second.
-/// Prints nothing: [`bench_line`] formats the result.
-pub fn bench_contacts_coulomb(
-    bed_csv: &Path,
-    steps: u64,
-    threads: usize,
-    every: u64,
-) -> Result<f64> {
-    let mut sim = bench_simulation(bed_csv, every)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()?;
-    let n = sim.particles().len() as f64;
-    Ok(pool.install(|| {
-        for _ in 0..200 {
-            sim.step();
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        let mut p = ctx.world.resource_mut::<Particles>();
+        for k in 0..p.len() {
+            p.charge[k] = if p.id[k] % 2 == 1 {
+                self.odd_ids
+            } else {
+                self.even_ids
+            };
         }
-        let started = std::time::Instant::now();
-        for _ in 0..steps {
-            sim.step();
-        }
-        steps as f64 * n / started.elapsed().as_secs_f64()
-    }))
-}
-
-/// `bench=contacts_coulomb threads=T particle_steps_per_s=X` (the format of the bench script).
-pub fn bench_line(threads: usize, particle_steps_per_s: f64) -> String {
-    format!(
-        "bench=contacts_coulomb threads={threads} particle_steps_per_s={particle_steps_per_s:.4e}"
-    )
+        Ok(())
+    }
 }

@@ -42,12 +42,13 @@ use serde::{Deserialize, Serialize};
 
 /// When the condenser transfer happens.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
 pub enum ChargingTiming {
     /// Once per collision when the contact ends, dS = S_m (the paper's wording).
     #[default]
+    #[serde(alias = "per_collision")]
     PerCollision,
     /// On every increase of the contact area, dS = S(t) - S_max so far (Kolehmainen-type).
+    #[serde(alias = "incremental")]
     Incremental,
 }
 
@@ -63,7 +64,7 @@ pub struct CondenserCharging {
     pub z_pw: f64,
     /// Wall factor xi [-] of the particle-conducting wall induced potential.
     pub xi: f64,
-    /// `per_collision` (default) or `incremental`.
+    /// `PerCollision` (default; alias `per_collision`) or `Incremental` (alias `incremental`).
     pub timing: ChargingTiming,
     /// Apply the air-breakdown cap |q|/A <= sigma_max.
     pub breakdown: bool,
@@ -71,6 +72,11 @@ pub struct CondenserCharging {
     pub sigma_max: f64,
     /// Charge relaxation time tau [s]; `None` = no relaxation.
     pub relaxation_time: Option<f64>,
+    /// Factor [-] on every contact area before the transfer (default 1). With a softened
+    /// stiffness (scenario `stiffness_factor` f < 1) the contacts are larger than those of the
+    /// real material; `area_scale: f^0.4` restores the real-modulus areas of impacts, since the
+    /// peak Hertz contact area of an impact at a given speed scales as E*^(-2/5).
+    pub area_scale: f64,
 }
 
 impl Default for CondenserCharging {
@@ -84,6 +90,7 @@ impl Default for CondenserCharging {
             breakdown: false,
             sigma_max: 2.7e-5,
             relaxation_time: None,
+            area_scale: 1.0,
         }
     }
 }
@@ -118,6 +125,7 @@ impl CondenserCharging {
             ("z_pp", self.z_pp),
             ("z_pw", self.z_pw),
             ("xi", self.xi),
+            ("area_scale", self.area_scale),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -252,15 +260,23 @@ impl CondenserCharging {
         p: &mut Particles,
         ledger: &mut ChargeLedger,
     ) {
+        let scale = self.area_scale;
         match self.timing {
             ChargingTiming::PerCollision => {
                 for e in &events.ended {
-                    self.transfer(p, walls, ledger, e.i as usize, e.partner, e.max_area);
+                    self.transfer(
+                        p,
+                        walls,
+                        ledger,
+                        e.i as usize,
+                        e.partner,
+                        scale * e.max_area,
+                    );
                 }
             }
             ChargingTiming::Incremental => {
                 for e in &events.area_gains {
-                    self.transfer(p, walls, ledger, e.i as usize, e.partner, e.gain);
+                    self.transfer(p, walls, ledger, e.i as usize, e.partner, scale * e.gain);
                 }
             }
         }

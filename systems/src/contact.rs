@@ -42,14 +42,14 @@ impl Default for HertzMindlinParams {
 /// Restitution of a Hertz contact with Tsuji damping of prefactor `alpha`. With
 /// eta_n = alpha sqrt(m* k_n) the impact reduces to x'' = -x^(3/2) - alpha x^(1/4) x' (x the
 /// overlap in units of any reference overlap), so e depends on alpha only; this integrates that
-/// equation (RK4, the same unclipped force law as the contact kernel) from x = 0, x' = 1 to
-/// separation and returns -x'(end).
+/// equation (RK4 with step 2e-3 of a contact lasting ~3.2: error ~1e-10, the same unclipped force
+/// law as the contact kernel) from x = 0, x' = 1 to separation and returns -x'(end).
 pub fn tsuji_restitution(alpha: f64) -> f64 {
     let accel = |x: f64, v: f64| {
         let x = x.max(0.0);
         -x * x.sqrt() - alpha * x.sqrt().sqrt() * v
     };
-    let (mut x, mut v, h) = (0.0f64, 1.0f64, 1e-4);
+    let (mut x, mut v, h) = (0.0f64, 1.0f64, 2e-3);
     loop {
         let (k1x, k1v) = (v, accel(x, v));
         let (k2x, k2v) = (
@@ -82,7 +82,7 @@ pub fn tsuji_alpha(e: f64) -> f64 {
     while tsuji_restitution(hi) > e {
         hi *= 2.0;
     }
-    for _ in 0..60 {
+    for _ in 0..48 {
         let mid = 0.5 * (lo + hi);
         if tsuji_restitution(mid) > e {
             lo = mid
@@ -306,7 +306,7 @@ pub fn hertz_mindlin(
         .map(|r| list.row_start[r.start] as usize)
         .chain([list.partner.len()])
         .collect();
-    let (row_start, partner) = (&list.row_start, &list.partner);
+    let (row_start, partner, reduced) = (&list.row_start, &list.partner, &list.reduced);
     let (pos, vel, omega, radius, mass, species) = (
         &p.position,
         &p.velocity,
@@ -325,7 +325,7 @@ pub fn hertz_mindlin(
             let mut tally = ChunkTally::default();
             let base = row_start[rows.start] as usize;
             for i in rows {
-                let (xi, vi, wi, ri, mi) = (pos[i], vel[i], omega[i], radius[i], mass[i]);
+                let (xi, vi, wi, ri) = (pos[i], vel[i], omega[i], radius[i]);
                 let row_coeffs = &model.pair[species[i] as usize * ns..];
                 for k in row_start[i] as usize..row_start[i + 1] as usize {
                     let j = partner[k] as usize;
@@ -340,18 +340,17 @@ pub fn hertz_mindlin(
                         continue;
                     }
                     let dist = dist2.sqrt();
-                    let nrm = d / dist;
+                    let nrm = d * (1.0 / dist);
                     let v_c = vel[j] - vi - (ri * wi + rj * omega[j]).cross(nrm);
-                    let r_star = ri * rj / rsum;
-                    let m_star = mi * mass[j] / (mi + mass[j]);
+                    let rm = &reduced[k];
                     let c = &row_coeffs[species[j] as usize];
                     let res = hertz_mindlin_force(
                         c,
                         ratio,
                         rsum - dist,
                         nrm,
-                        r_star,
-                        m_star,
+                        rm.radius,
+                        rm.mass,
                         v_c,
                         dt,
                         &mut h.tangential_force,
@@ -396,8 +395,8 @@ pub fn hertz_mindlin(
                     arm += pf.arm;
                 }
                 let (xi, ri) = (pos[i], radius[i]);
-                for (w, wall) in walls.iter().enumerate() {
-                    let h = &mut whist[(i - base) * nw + w];
+                let slots = &mut whist[(i - base) * nw..(i - base + 1) * nw];
+                for (w, (wall, h)) in walls.iter().zip(slots).enumerate() {
                     let delta = ri - wall.distance(xi);
                     if delta <= 0.0 {
                         tally.separate(h, i, Partner::Wall(w as u16), record_ends);

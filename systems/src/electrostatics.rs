@@ -62,7 +62,6 @@ pub fn image_pair_force(q: f64, s: f64, normal: DVec3) -> DVec3 {
 
 /// How the cut-off radius is given.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
 pub enum Cutoff {
     /// r_c in units of the largest particle radius of the species table.
     Radii(f64),
@@ -765,13 +764,6 @@ mod avx512 {
         let pick_hi = _mm512_setr_epi64(2, 3, 10, 11, 6, 7, 14, 15);
         let out_lo = _mm512_setr_epi64(0, 1, 8, 9, 2, 3, 10, 11);
         let out_hi = _mm512_setr_epi64(4, 5, 12, 13, 6, 7, 14, 15);
-        static EXP: std::sync::OnceLock<(bool, bool)> = std::sync::OnceLock::new();
-        let exp = *EXP.get_or_init(|| {
-            (
-                std::env::var_os("EXP_NO_NR").is_some(),
-                std::env::var_os("EXP_NO_RMW").is_some(),
-            )
-        });
         let (mut ax, mut ay, mut az) = (zero, zero, zero);
         for k in (0..row.len()).step_by(8) {
             let b = group_slots::<8>(row, k, a);
@@ -792,7 +784,7 @@ mod avx512 {
                 let dy = _mm512_sub_pd(_mm512_permutex2var_pd(t1, pick_lo, t3), ya);
                 let q = _mm512_permutex2var_pd(t1, pick_hi, t3);
                 let d2 = _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
-                let y = if exp.0 { d2 } else { inv_sqrt(d2) };
+                let y = inv_sqrt(d2);
                 let s = _mm512_mul_pd(_mm512_mul_pd(qa, q), _mm512_mul_pd(_mm512_mul_pd(y, y), y));
                 let inside = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d2, rc2)
                     & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d2, zero);
@@ -813,9 +805,7 @@ mod avx512 {
                 let e46 = _mm512_permutex2var_pd(u0, out_hi, u2);
                 let o13 = _mm512_permutex2var_pd(u1, out_lo, u3);
                 let o57 = _mm512_permutex2var_pd(u1, out_hi, u3);
-                let normw = exp.1;
                 let add = |slot: usize, v: __m256d| {
-                    let slot = if normw { a } else { slot };
                     let w = win.add(4 * (slot - base));
                     _mm256_store_pd(w, _mm256_add_pd(_mm256_load_pd(w), v));
                 };

@@ -32,6 +32,14 @@ pub struct PairForce {
     pub arm: DVec3,
 }
 
+/// Reduced radius R* = R_i R_j / (R_i + R_j) [m] and mass m* = m_i m_j / (m_i + m_j) [kg] of a
+/// listed pair, computed when the list is built (two divisions fewer per pair and step).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Reduced {
+    pub radius: f64,
+    pub mass: f64,
+}
+
 /// The half Verlet list with contact history (see the module docs).
 #[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct NeighbourList {
@@ -40,6 +48,7 @@ pub struct NeighbourList {
     pub row_start: Vec<u32>,
     pub partner: Vec<u32>,
     pub history: Vec<PairHistory>,
+    pub reduced: Vec<Reduced>,
     pub pair_force: Vec<PairForce>,
     pub column_start: Vec<u32>,
     pub column_pair: Vec<u32>,
@@ -142,6 +151,16 @@ impl NeighbourList {
             fill[j as usize] += 1;
         }
         self.pair_force = vec![PairForce::default(); partner.len()];
+        self.reduced = (0..n)
+            .flat_map(|i| (row_start[i] as usize..row_start[i + 1] as usize).map(move |k| (i, k)))
+            .map(|(i, k)| {
+                let j = partner[k] as usize;
+                Reduced {
+                    radius: p.radius[i] * p.radius[j] / (p.radius[i] + p.radius[j]),
+                    mass: p.mass[i] * p.mass[j] / (p.mass[i] + p.mass[j]),
+                }
+            })
+            .collect();
         self.row_start = row_start;
         self.partner = partner;
         self.history = history;

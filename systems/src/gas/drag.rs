@@ -17,7 +17,7 @@
 //! particle drag equals minus the sum of the gas momentum sources to round-off. The forces are held
 //! and added to the particles on every DEM step until the next gas step.
 
-use super::field::GasField;
+use super::field::{GasField, Nodes};
 use crate::parallel::CHUNK;
 use crate::state::Particles;
 use bevy_ecs::prelude::*;
@@ -117,53 +117,63 @@ pub fn drag_coefficients(
     forces: &mut GasParticleForces,
     two_way: bool,
 ) {
-    let n = p.len();
-    forces.resize(n);
+    forces.resize(p.len());
+    if field.grid.n[2] == 1 {
+        drag_coefficients_k::<4>(field, p, forces, two_way)
+    } else {
+        drag_coefficients_k::<8>(field, p, forces, two_way)
+    }
+}
+
+fn drag_coefficients_k<const K: usize>(
+    field: &mut GasField,
+    p: &Particles,
+    forces: &mut GasParticleForces,
+    two_way: bool,
+) {
     let f = &*field;
     let grid = f.grid;
     let mu = f.gas.viscosity;
-    let axes: Vec<usize> = (0..3).filter(|&a| grid.active(a)).collect();
-    let sizes: Vec<usize> = axes.iter().map(|&a| grid.faces(a)).collect();
-    // Per chunk: for each active axis, [sum w beta | sum w beta v] of length 2 faces(a).
-    let buffers: Vec<Vec<Vec<f64>>> = forces
+    let active = [grid.active(0), grid.active(1), grid.active(2)];
+    let sizes = [grid.faces(0), grid.faces(1), grid.faces(2)];
+    // Per chunk and active axis a: [sum w beta | sum w beta v_a], 2 faces(a) values.
+    let buffers: Vec<[Vec<f64>; 3]> = forces
         .beta
         .par_chunks_mut(CHUNK)
         .enumerate()
         .map(|(c, betas)| {
-            let mut buf: Vec<Vec<f64>> = if two_way {
-                sizes.iter().map(|&m| vec![0.0; 2 * m]).collect()
-            } else {
-                Vec::new()
-            };
+            let mut buf: [Vec<f64>; 3] = Default::default();
+            if two_way {
+                for a in 0..3 {
+                    if active[a] {
+                        buf[a] = vec![0.0; 2 * sizes[a]];
+                    }
+                }
+            }
             for (k, beta) in betas.iter_mut().enumerate() {
                 let i = c * CHUNK + k;
                 let (x, v) = (p.position[i], p.velocity[i]);
-                let cells = grid.cell_stencil(x);
+                let w = grid.point_weights(x);
+                let cells: Nodes<K> = grid.cell_nodes(&w);
                 let eps = cells.interpolate(&f.porosity);
                 let rho = cells.interpolate(&f.density);
+                let mut faces = [cells; 3];
                 let mut u = DVec3::ZERO;
-                let stencils = axes.iter().map(|&a| grid.face_stencil(a, x));
-                let stencils: [Option<super::field::Stencil>; 3] = {
-                    let mut s = [None; 3];
-                    for (slot, st) in s.iter_mut().zip(stencils) {
-                        *slot = Some(st);
+                for a in 0..3 {
+                    if active[a] {
+                        faces[a] = grid.face_nodes(a, &w);
+                        u[a] = faces[a].interpolate(&f.velocity[a]);
                     }
-                    s
-                };
-                for (q, &a) in axes.iter().enumerate() {
-                    u[a] = stencils[q].as_ref().unwrap().interpolate(&f.velocity[a]);
                 }
                 let b = di_felice_coefficient(2.0 * p.radius[i], eps, (u - v).length(), rho, mu);
                 *beta = b;
                 if two_way {
-                    for (q, &a) in axes.iter().enumerate() {
-                        let (sum_b, sum_bv) = buf[q].split_at_mut(sizes[q]);
-                        let st = stencils[q].as_ref().unwrap();
-                        let bv = b * v[a];
-                        st.for_each(|node, w| {
-                            sum_b[node] += w * b;
-                            sum_bv[node] += w * bv;
-                        });
+                    for a in 0..3 {
+                        if active[a] {
+                            let (sum_b, sum_bv) = buf[a].split_at_mut(sizes[a]);
+                            faces[a].deposit(sum_b, b);
+                            faces[a].deposit(sum_bv, b * v[a]);
+                        }
                     }
                 }
             }
@@ -175,8 +185,11 @@ pub fn drag_coefficients(
         field.drag_particle_momentum[a].fill(0.0);
     }
     for buf in &buffers {
-        for (q, &a) in axes.iter().enumerate() {
-            let (sum_b, sum_bv) = buf[q].split_at(sizes[q]);
+        for a in 0..3 {
+            if buf[a].is_empty() {
+                continue;
+            }
+            let (sum_b, sum_bv) = buf[a].split_at(sizes[a]);
             for (acc, x) in field.drag_coefficient[a].iter_mut().zip(sum_b) {
                 *acc += x;
             }
@@ -195,11 +208,23 @@ pub fn particle_forces(
     forces: &mut GasParticleForces,
     params: &DiFeliceParams,
 ) {
-    let n = p.len();
-    forces.resize(n);
-    let f = field;
+    forces.resize(p.len());
+    if field.grid.n[2] == 1 {
+        particle_forces_k::<4>(field, p, forces, params)
+    } else {
+        particle_forces_k::<8>(field, p, forces, params)
+    }
+}
+
+fn particle_forces_k<const K: usize>(
+    f: &GasField,
+    p: &Particles,
+    forces: &mut GasParticleForces,
+    params: &DiFeliceParams,
+) {
     let grid = f.grid;
     let with_pressure = params.pressure_gradient_force;
+    let active = [grid.active(0), grid.active(1), grid.active(2)];
     let GasParticleForces {
         beta,
         drag,
@@ -212,12 +237,15 @@ pub fn particle_forces(
             for k in 0..fd.len() {
                 let i = c * CHUNK + k;
                 let x = p.position[i];
+                let w = grid.point_weights(x);
                 let mut u = DVec3::ZERO;
                 let mut grad = DVec3::ZERO;
-                for a in (0..3).filter(|&a| grid.active(a)) {
-                    let s = grid.face_stencil(a, x);
-                    u[a] = s.interpolate(&f.velocity[a]);
-                    grad[a] = s.interpolate(&f.pressure_gradient[a]);
+                for a in 0..3 {
+                    if active[a] {
+                        let s: Nodes<K> = grid.face_nodes(a, &w);
+                        u[a] = s.interpolate(&f.velocity[a]);
+                        grad[a] = s.interpolate(&f.pressure_gradient[a]);
+                    }
                 }
                 fd[k] = beta[i] * (u - p.velocity[i]);
                 fp[k] = if with_pressure {

@@ -32,13 +32,12 @@ pub struct GasGrid {
     pub inv_h: [f64; 3],
 }
 
-/// Weights of one axis of a cloud-in-cell stencil: up to two (index, weight) pairs.
+/// Weights of one axis of a cloud-in-cell stencil: two (index, weight) pairs (the same index
+/// with weights (1, 0) where the stencil is clamped at the end of the range).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AxisWeights {
-    pub index: [usize; 2],
+    pub index: [u32; 2],
     pub weight: [f64; 2],
-    /// 1 or 2 entries used.
-    pub len: usize,
 }
 
 impl AxisWeights {
@@ -46,53 +45,54 @@ impl AxisWeights {
     /// onto the nodes lo..=hi. Weight that would fall on a node outside the range is given to the
     /// nearest node of the range, so that the weights always sum to 1 (conservative deposit).
     #[inline(always)]
-    pub fn tent(s: f64, lo: usize, hi: usize) -> AxisWeights {
-        // Branches instead of floor(): floor is a libm call without SSE4.1.
+    pub fn tent(s: f64, lo: u32, hi: u32) -> AxisWeights {
+        // Branches instead of floor() (a libm call without SSE4.1), 32-bit conversions (64-bit
+        // unsigned ones take a dozen instructions on x86-64).
         if lo >= hi || s <= lo as f64 {
             return AxisWeights {
                 index: [lo, lo],
                 weight: [1.0, 0.0],
-                len: 1,
             };
         }
         if s >= hi as f64 {
             return AxisWeights {
                 index: [hi, hi],
                 weight: [1.0, 0.0],
-                len: 1,
             };
         }
-        let i0 = s as usize; // s > lo >= 0: truncation is floor
+        // lo < s < hi <= u32::MAX: truncation is floor and in range.
+        let i0 = unsafe { s.to_int_unchecked::<u32>() };
         let f = s - i0 as f64;
         AxisWeights {
             index: [i0, i0 + 1],
             weight: [1.0 - f, f],
-            len: 2,
         }
     }
 }
 
 /// Cloud-in-cell weights of a point onto up to 8 nodes (cells, or the faces of one axis): the
 /// tensor product of three [`AxisWeights`] on a node array with strides (1, stride[0],
-/// stride[0] stride[1]).
+/// stride[0] stride[1]); `flat` (a single node layer along z) uses only the first z entry.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stencil {
     pub axes: [AxisWeights; 3],
     pub stride: [usize; 2],
+    pub flat: bool,
 }
 
 impl Stencil {
-    /// Calls `f(node index, weight)` for every node of the stencil.
+    /// Calls `f(node index, weight)` for every node of the stencil (4 in a flat grid, 8 in 3D).
     #[inline(always)]
     pub fn for_each(&self, mut f: impl FnMut(usize, f64)) {
         let [ax, ay, az] = &self.axes;
-        for c in 0..az.len {
-            for b in 0..ay.len {
-                let base = self.stride[0] * (ay.index[b] + self.stride[1] * az.index[c]);
+        let layers = if self.flat { 1 } else { 2 };
+        for c in 0..layers {
+            for b in 0..2 {
+                let base =
+                    self.stride[0] * (ay.index[b] as usize + self.stride[1] * az.index[c] as usize);
                 let wbc = ay.weight[b] * az.weight[c];
-                for a in 0..ax.len {
-                    f(base + ax.index[a], ax.weight[a] * wbc);
-                }
+                f(base + ax.index[0] as usize, ax.weight[0] * wbc);
+                f(base + ax.index[1] as usize, ax.weight[1] * wbc);
             }
         }
     }
@@ -117,6 +117,64 @@ impl Stencil {
         self.for_each(|k, w| v.push((k, w)));
         v
     }
+}
+
+/// A cloud-in-cell stencil with a fixed number of nodes K (4 on a flat grid, 8 in 3D), for the
+/// hot particle loops: node indices and weights precomputed, loops unrolled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Nodes<const K: usize> {
+    pub index: [usize; K],
+    pub weight: [f64; K],
+}
+
+impl<const K: usize> Nodes<K> {
+    /// The tensor product of the axis weights on a node array of strides (1, s0, s0 s1); K = 4
+    /// uses only the first z entry (a single layer).
+    #[inline(always)]
+    pub fn new(ax: &AxisWeights, ay: &AxisWeights, az: &AxisWeights, stride: [usize; 2]) -> Self {
+        let mut index = [0; K];
+        let mut weight = [0.0; K];
+        for c in 0..K / 4 {
+            for b in 0..2 {
+                let base = stride[0] * (ay.index[b] as usize + stride[1] * az.index[c] as usize);
+                let wbc = ay.weight[b] * az.weight[c];
+                for a in 0..2 {
+                    let k = 4 * c + 2 * b + a;
+                    index[k] = base + ax.index[a] as usize;
+                    weight[k] = ax.weight[a] * wbc;
+                }
+            }
+        }
+        Nodes { index, weight }
+    }
+
+    /// Sum of w_k values[index_k].
+    #[inline(always)]
+    pub fn interpolate(&self, values: &[f64]) -> f64 {
+        let mut acc = 0.0;
+        for k in 0..K {
+            acc += self.weight[k] * values[self.index[k]];
+        }
+        acc
+    }
+
+    /// values[index_k] += w_k x.
+    #[inline(always)]
+    pub fn deposit(&self, values: &mut [f64], x: f64) {
+        for k in 0..K {
+            values[self.index[k]] += self.weight[k] * x;
+        }
+    }
+}
+
+/// The axis weights of one point, from which its cell stencil and the face stencils of every
+/// axis are assembled (the transverse weights of a face stencil are the cell weights).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointWeights {
+    /// Cell-centred weights per axis.
+    pub cell: [AxisWeights; 3],
+    /// Weights onto the free faces along each axis (meaningful for active axes).
+    pub face: [AxisWeights; 3],
 }
 
 impl GasGrid {
@@ -203,39 +261,77 @@ impl GasGrid {
         }
     }
 
+    /// The axis weights of point x (see [`PointWeights`]).
+    #[inline(always)]
+    pub fn point_weights(&self, x: DVec3) -> PointWeights {
+        let r = (x - self.origin).to_array();
+        let s = [
+            r[0] * self.inv_h[0],
+            r[1] * self.inv_h[1],
+            r[2] * self.inv_h[2],
+        ];
+        let n = [self.n[0] as u32, self.n[1] as u32, self.n[2] as u32];
+        let cell = [
+            AxisWeights::tent(s[0] - 0.5, 0, n[0] - 1),
+            AxisWeights::tent(s[1] - 0.5, 0, n[1] - 1),
+            AxisWeights::tent(s[2] - 0.5, 0, n[2] - 1),
+        ];
+        let face = [
+            AxisWeights::tent(s[0], 1, n[0].saturating_sub(1)),
+            AxisWeights::tent(s[1], 1, n[1]),
+            AxisWeights::tent(s[2], 1, n[2].saturating_sub(1)),
+        ];
+        PointWeights { cell, face }
+    }
+
+    /// The K-node cell stencil of a point (K = 4 on a flat grid, else 8).
+    #[inline(always)]
+    pub fn cell_nodes<const K: usize>(&self, w: &PointWeights) -> Nodes<K> {
+        Nodes::new(&w.cell[0], &w.cell[1], &w.cell[2], [self.n[0], self.n[1]])
+    }
+
+    /// The K-node stencil of a point onto the free faces of axis a.
+    #[inline(always)]
+    pub fn face_nodes<const K: usize>(&self, a: usize, w: &PointWeights) -> Nodes<K> {
+        let mut axes = w.cell;
+        axes[a] = w.face[a];
+        let d = self.face_dims(a);
+        Nodes::new(&axes[0], &axes[1], &axes[2], [d[0], d[1]])
+    }
+
+    /// The cell stencil of a point from its weights.
+    #[inline(always)]
+    pub fn cell_stencil_of(&self, w: &PointWeights) -> Stencil {
+        Stencil {
+            axes: w.cell,
+            stride: [self.n[0], self.n[1]],
+            flat: self.n[2] == 1,
+        }
+    }
+
+    /// The stencil onto the free faces of axis a of a point from its weights.
+    #[inline(always)]
+    pub fn face_stencil_of(&self, a: usize, w: &PointWeights) -> Stencil {
+        let mut axes = w.cell;
+        axes[a] = w.face[a];
+        let d = self.face_dims(a);
+        Stencil {
+            axes,
+            stride: [d[0], d[1]],
+            flat: d[2] == 1,
+        }
+    }
+
     /// Cell-centred cloud-in-cell weights of a point (conservative: they sum to 1).
     #[inline(always)]
     pub fn cell_stencil(&self, x: DVec3) -> Stencil {
-        let r = x - self.origin;
-        let axes = [
-            AxisWeights::tent(r.x * self.inv_h[0] - 0.5, 0, self.n[0] - 1),
-            AxisWeights::tent(r.y * self.inv_h[1] - 0.5, 0, self.n[1] - 1),
-            AxisWeights::tent(r.z * self.inv_h[2] - 0.5, 0, self.n[2] - 1),
-        ];
-        Stencil {
-            axes,
-            stride: [self.n[0], self.n[1]],
-        }
+        self.cell_stencil_of(&self.point_weights(x))
     }
 
     /// Weights of a point onto the free faces of axis a (they sum to 1; axis a must be active).
     #[inline(always)]
     pub fn face_stencil(&self, a: usize, x: DVec3) -> Stencil {
-        let r = (x - self.origin).to_array();
-        let (lo, hi) = self.free_faces(a);
-        let axis = |b: usize| {
-            let s = r[b] * self.inv_h[b];
-            if b == a {
-                AxisWeights::tent(s, lo, hi)
-            } else {
-                AxisWeights::tent(s - 0.5, 0, self.n[b] - 1)
-            }
-        };
-        let d = self.face_dims(a);
-        Stencil {
-            axes: [axis(0), axis(1), axis(2)],
-            stride: [d[0], d[1]],
-        }
+        self.face_stencil_of(a, &self.point_weights(x))
     }
 
     /// Centre of cell c [m].

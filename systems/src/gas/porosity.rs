@@ -16,7 +16,8 @@
 //! monolayer with D = d: eps = 1 - pi/(3 sqrt 3) = 0.395), so it acts only on smoothing artefacts.
 //! The raw value is kept in `GasField::raw_porosity`.
 
-use super::field::GasField;
+use super::field::{GasField, Nodes};
+use crate::parallel::map_chunks;
 use crate::state::Particles;
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -67,18 +68,34 @@ pub fn hoomans(eps_2d: f64) -> f64 {
     1.0 - 2.0 / (std::f64::consts::PI * 3f64.sqrt()).sqrt() * solid * solid.sqrt()
 }
 
-/// Solid volume (or, for `Hoomans`, disc area) deposited in every cell, serially in particle
-/// order (deterministic). Sums to the particles' total volume (area).
+/// Solid volume (or, for `Hoomans`, disc area) deposited in every cell: per fixed particle chunk
+/// into its own buffer (in parallel), the buffers added in chunk order (deterministic on any
+/// thread count). Sums to the particles' total volume (area).
 pub fn deposit_solid(field: &GasField, p: &Particles, mapping: PorosityMapping) -> Vec<f64> {
+    if field.grid.n[2] == 1 { deposit_solid_k::<4>(field, p, mapping) } else { deposit_solid_k::<8>(field, p, mapping) }
+}
+
+fn deposit_solid_k<const K: usize>(field: &GasField, p: &Particles, mapping: PorosityMapping) -> Vec<f64> {
     let grid = field.grid;
-    let mut solid = vec![0.0; grid.cells()];
-    for i in 0..p.len() {
-        let r = p.radius[i];
-        let amount = match mapping {
-            PorosityMapping::Volume => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
-            PorosityMapping::Hoomans => std::f64::consts::PI * r * r,
-        };
-        grid.cell_stencil(p.position[i]).deposit(&mut solid, amount);
+    let nc = grid.cells();
+    let buffers = map_chunks(p.len(), |range| {
+        let mut solid = vec![0.0; nc];
+        for i in range {
+            let r = p.radius[i];
+            let amount = match mapping {
+                PorosityMapping::Volume => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+                PorosityMapping::Hoomans => std::f64::consts::PI * r * r,
+            };
+            let nodes: Nodes<K> = grid.cell_nodes(&grid.point_weights(p.position[i]));
+            nodes.deposit(&mut solid, amount);
+        }
+        solid
+    });
+    let mut solid = vec![0.0; nc];
+    for b in &buffers {
+        for (acc, x) in solid.iter_mut().zip(b) {
+            *acc += x;
+        }
     }
     solid
 }

@@ -10,25 +10,35 @@
 //! simplified to eps mu_g lap u: the grad-eps and bulk terms are dropped; they matter little next
 //! to the drag in the bed and to the pressure term everywhere).
 //!
-//! One gas step of length dt_f (forward-backward, stable for dt_f c sqrt(sum 1/h_a^2) <= 1):
+//! Face values (face between cells L and R along axis a): porosity eps_f = min(eps_L, eps_R),
+//! density rho_f = (rho_L + rho_R)/2, gas mass m_f = eps_f rho_f, interstitial velocity u_f.
+//! The minimum (rather than the mean) porosity makes every coupling coefficient eps_f/eps_c <= 1,
+//! so the discrete wave operator is bounded exactly as in a uniform gas (Gershgorin) and the
+//! forward-backward step is stable for dt_f c sqrt(sum 1/h_a^2) <= 1 whatever the porosity field
+//! (with the mean, a dense cell next to gas cells raises the bound by up to 1.5 at eps = 0.3).
 //!
-//! 1. predictor on every free face: u* = u + dt_f (-eps_f dp/dx_a / m_f + g_a + mu eps_f lap u / m_f
-//!    - u . grad u) with the pressure of the old step; m_f, eps_f face averages, first-order upwind
-//!    convection;
+//! One gas step of length dt_f (forward-backward):
+//!
+//! 1. predictor on every free face: u* = u + dt_f (-(dp/dx_a)/rho_f + g_a + mu lap u / rho_f
+//!    - u . grad u) with the pressure of the old step, first-order upwind convection (transverse
+//!    velocity from the cell centres), tangential ghosts at the walls;
 //! 2. implicit drag: m_f V u_new = m_f V u* - dt_f (B u_new - B_v), with B = sum_p w_pf beta_p and
 //!    B_v = sum_p w_pf beta_p v_p (see `drag`): u_new = (m_f V u* + dt_f B_v)/(m_f V + dt_f B); the
 //!    gas gets the momentum source S_f = -(B u_new - B_v), whose sum over the faces is exactly minus
 //!    the sum of the particles' drag beta_p (u_new(x_p) - v_p);
-//! 3. continuity with the new velocity, upwind mass flux m_up u on every face, rho_g v_g (v_g the
-//!    superficial inlet velocity, rho_g of the first cell) on the inlet; the mass that enters and
-//!    leaves is booked, so inflow - outflow = change of mass to round-off;
+//! 3. continuity with the new velocity, mass flux per area eps_f rho_up u_f (rho upwind) on every
+//!    face, rho_g v_g (v_g the superficial inlet velocity, rho_g of the first cell) on the inlet;
+//!    the mass that enters and leaves is booked, so inflow - outflow = change of mass to round-off;
 //! 4. equation of state p = (m/eps) c^2, c^2 = R T/M, and the face pressure gradients.
 //!
 //! Boundaries: inlet at y = 0 (mass flux rho_g v_g, u_x = u_z = 0 there), outlet at y = h with a
 //! ghost cell holding p = 2 p0 - p_top (p0 on the outlet plane) and zero-gradient velocity, side
 //! walls u_n = 0 and no-slip (ghost -u) or free-slip (ghost u) for the tangential velocity.
 //! The initial state (at the first gas step, from the porosity of that step) is the discrete
-//! hydrostatic balance of every face with p0 on the outlet plane and u_y = v_g/eps.
+//! hydrostatic balance of every face with p0 on the outlet plane and u_y = v_g/eps_f.
+//!
+//! When the porosity changes (particles move), the gas mass m of a cell is kept and its density
+//! and pressure follow: the displaced gas is pushed out by the pressure it builds.
 
 use super::field::GasField;
 use bevy_ecs::prelude::*;
@@ -197,16 +207,14 @@ pub fn initialize(f: &mut GasField, g: DVec3, v_in: f64) {
     let c2 = f.gas.sound_speed_squared();
     let p0 = f.gas.outlet_pressure;
     let (h, gy, ny) = (grid.h[1], g.y, grid.n[1]);
+    // Face balance -eps_f (p_R - p_L)/h + eps_f (rho_L + rho_R)/2 g_y = 0 (eps_f drops out);
+    // outlet face -eps_L 2 (p0 - p_L)/h + eps_L rho_L g_y = 0.
+    let ratio = (1.0 / h - 0.5 * gy / c2) / (1.0 / h + 0.5 * gy / c2);
     for k in 0..grid.n[2] {
         for i in 0..grid.n[0] {
-            let top = grid.cell(i, ny - 1, k);
-            f.pressure[top] = p0 / (1.0 + gy * h / (2.0 * c2));
+            f.pressure[grid.cell(i, ny - 1, k)] = p0 / (1.0 + gy * h / (2.0 * c2));
             for j in (0..ny - 1).rev() {
-                let (lo, hi) = (grid.cell(i, j, k), grid.cell(i, j + 1, k));
-                let (el, er) = (f.porosity[lo], f.porosity[hi]);
-                let ef = 0.5 * (el + er);
-                f.pressure[lo] =
-                    f.pressure[hi] * (ef / h - 0.5 * er * gy / c2) / (ef / h + 0.5 * el * gy / c2);
+                f.pressure[grid.cell(i, j, k)] = f.pressure[grid.cell(i, j + 1, k)] * ratio;
             }
         }
     }
@@ -217,14 +225,16 @@ pub fn initialize(f: &mut GasField, g: DVec3, v_in: f64) {
     for a in 0..3 {
         f.velocity[a].fill(0.0);
     }
-    let d = grid.face_dims(1);
-    for k in 0..d[2] {
-        for j in 0..d[1] {
-            for i in 0..d[0] {
-                let lo = grid.cell(i, j.saturating_sub(1), k);
-                let hi = grid.cell(i, j.min(ny - 1), k);
-                let ef = 0.5 * (f.porosity[lo] + f.porosity[hi]);
-                f.velocity[1][grid.face(1, [i, j, k])] = v_in / ef;
+    for k in 0..grid.n[2] {
+        for j in 1..=ny {
+            for i in 0..grid.n[0] {
+                let lo = f.porosity[grid.cell(i, j - 1, k)];
+                let eps_f = if j == ny {
+                    lo
+                } else {
+                    lo.min(f.porosity[grid.cell(i, j, k)])
+                };
+                f.velocity[1][grid.face(1, [i, j, k])] = v_in / eps_f;
             }
         }
     }
@@ -244,13 +254,12 @@ pub fn update_pressure_gradient(f: &mut GasField) {
         }
         let (lo, hi) = grid.free_faces(a);
         let d = grid.face_dims(a);
-        for k in 0..d[2] {
-            for j in 0..d[1] {
-                for i in 0..d[0] {
+        let inv_h = grid.inv_h[a];
+        let range = |b: usize| if b == a { lo..hi + 1 } else { 0..d[b] };
+        for k in range(2) {
+            for j in range(1) {
+                for i in range(0) {
                     let c = [i, j, k];
-                    if c[a] < lo || c[a] > hi {
-                        continue;
-                    }
                     let mut cl = c;
                     cl[a] -= 1;
                     let l = grid.cell(cl[0], cl[1], cl[2]);
@@ -259,7 +268,7 @@ pub fn update_pressure_gradient(f: &mut GasField) {
                     } else {
                         f.pressure[grid.cell(i, j, k)] - f.pressure[l]
                     };
-                    f.pressure_gradient[a][grid.face(a, c)] = dp / grid.h[a];
+                    f.pressure_gradient[a][grid.face(a, c)] = dp * inv_h;
                 }
             }
         }
@@ -272,6 +281,7 @@ pub fn update_pressure_gradient(f: &mut GasField) {
 pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
     let grid = f.grid;
     let n = grid.n;
+    let nc = grid.cells();
     let dt = f.dt;
     let vol = grid.volume();
     let c2 = f.gas.sound_speed_squared();
@@ -285,7 +295,7 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
 
     // The porosity may have changed since the last step: the gas mass is kept (conservation), so
     // density and pressure follow.
-    for c in 0..grid.cells() {
+    for c in 0..nc {
         f.density[c] = f.mass[c] / f.porosity[c];
         f.pressure[c] = f.density[c] * c2;
     }
@@ -297,8 +307,24 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
         }
     }
 
+    // Cell-centred velocity per axis (the transverse velocity of the convection term).
+    let mut centre = [vec![0.0; nc], vec![0.0; nc], vec![0.0; nc]];
+    for b in 0..3 {
+        if !grid.active(b) {
+            continue;
+        }
+        let stride = [
+            1,
+            grid.face_dims(b)[0],
+            grid.face_dims(b)[0] * grid.face_dims(b)[1],
+        ][b];
+        for c in 0..nc {
+            let fc = grid.face(b, grid.coords(c));
+            centre[b][c] = 0.5 * (f.velocity[b][fc] + f.velocity[b][fc + stride]);
+        }
+    }
+
     // 1 + 2: momentum predictor with the old pressure, then the implicit drag.
-    let mut new_u = f.velocity.clone();
     let mut umax: f64 = 0.0;
     for a in 0..3 {
         f.momentum_source[a].fill(0.0);
@@ -309,6 +335,7 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
         let stride = [1, d[0], d[0] * d[1]];
         let (lo, hi) = grid.free_faces(a);
         let range = |b: usize| if b == a { lo..hi + 1 } else { 0..n[b] };
+        let mut new_u = f.velocity[a].clone();
         let (ua, beta, bv) = (
             &f.velocity[a],
             &f.drag_coefficient[a],
@@ -323,22 +350,23 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
                     cl[a] -= 1;
                     let l = grid.cell(cl[0], cl[1], cl[2]);
                     let top = c[a] == n[a];
-                    let (m_f, eps_f, dp) = if top {
-                        (f.mass[l], f.porosity[l], 2.0 * (p0 - f.pressure[l]))
+                    let r = if top { l } else { grid.cell(i, j, k) };
+                    let (eps_f, rho_f, dp) = if top {
+                        (f.porosity[l], f.density[l], 2.0 * (p0 - f.pressure[l]))
                     } else {
-                        let r = grid.cell(i, j, k);
                         (
-                            0.5 * (f.mass[l] + f.mass[r]),
-                            0.5 * (f.porosity[l] + f.porosity[r]),
+                            f.porosity[l].min(f.porosity[r]),
+                            0.5 * (f.density[l] + f.density[r]),
                             f.pressure[r] - f.pressure[l],
                         )
                     };
+                    let m_f = eps_f * rho_f;
                     let u = ua[face];
                     let u_lo = ua[face - stride[a]];
                     let u_hi = if top { u } else { ua[face + stride[a]] };
-                    let inv_h2 = 1.0 / (grid.h[a] * grid.h[a]);
-                    let mut lap = (u_hi - 2.0 * u + u_lo) * inv_h2;
-                    let mut conv = u * if u > 0.0 { u - u_lo } else { u_hi - u } / grid.h[a];
+                    let inv_h = grid.inv_h[a];
+                    let mut lap = (u_hi - 2.0 * u + u_lo) * inv_h * inv_h;
+                    let mut conv = u * if u > 0.0 { u - u_lo } else { u_hi - u } * inv_h;
                     for b in 0..3 {
                         if b == a || !grid.active(b) {
                             continue;
@@ -358,43 +386,33 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
                         } else {
                             ghost_hi
                         };
-                        lap += (u_p - 2.0 * u + u_m) / (grid.h[b] * grid.h[b]);
-                        // Transverse velocity at the face: mean of the b-faces of the adjacent cells.
-                        let ub_of = |cell: [usize; 3]| {
-                            let mut up = cell;
-                            up[b] += 1;
-                            f.velocity[b][grid.face(b, cell)] + f.velocity[b][grid.face(b, up)]
-                        };
-                        let ub = if top {
-                            0.5 * ub_of(cl)
-                        } else {
-                            0.25 * (ub_of(cl) + ub_of(c))
-                        };
-                        conv += ub * if ub > 0.0 { u - u_m } else { u_p - u } / grid.h[b];
+                        let inv_hb = grid.inv_h[b];
+                        lap += (u_p - 2.0 * u + u_m) * inv_hb * inv_hb;
+                        let ub = 0.5 * (centre[b][l] + centre[b][r]);
+                        conv += ub * if ub > 0.0 { u - u_m } else { u_p - u } * inv_hb;
                     }
-                    let accel =
-                        -eps_f * dp / (grid.h[a] * m_f) + g[a] + mu * eps_f * lap / m_f - conv;
+                    let accel = -dp * inv_h / rho_f + g[a] + mu * lap / rho_f - conv;
                     let u_star = u + dt * accel;
                     let inertia = m_f * vol;
                     let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
                     f.momentum_source[a][face] = -(beta[face] * u_new - bv[face]);
-                    new_u[a][face] = u_new;
+                    new_u[face] = u_new;
                     umax = umax.max(u_new.abs());
                 }
             }
         }
+        f.velocity[a] = new_u;
     }
-    f.velocity = new_u;
 
-    // 3: continuity with the new velocity (upwind mass flux per unit area G = m_up u).
-    let mut dm = vec![0.0; grid.cells()];
+    // 3: continuity with the new velocity, mass flux per unit area G = eps_f rho_up u.
+    let mut dm = vec![0.0; nc];
     let (mut inflow, mut outflow) = (0.0, 0.0);
     for a in 0..3 {
         if !grid.active(a) {
             continue;
         }
         let d = grid.face_dims(a);
-        let inv_h = 1.0 / grid.h[a];
+        let inv_h = grid.inv_h[a];
         // Walls (x, z ends) carry no flux: only the interior faces and the y ends.
         let range = |b: usize| {
             if b == a {
@@ -408,37 +426,28 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
                 for i in range(0) {
                     let c = [i, j, k];
                     let u = f.velocity[a][grid.face(a, c)];
-                    let flux = if c[a] == 0 {
+                    if c[a] == 0 {
                         let r = grid.cell(i, j, k);
                         let g_in = f.density[r] * v_in;
                         inflow += g_in;
-                        g_in
-                    } else {
-                        let mut cl = c;
-                        cl[a] -= 1;
-                        let l = grid.cell(cl[0], cl[1], cl[2]);
-                        if c[a] == n[a] {
-                            let g_out = if u >= 0.0 {
-                                f.mass[l] * u
-                            } else {
-                                f.porosity[l] * rho0 * u
-                            };
-                            outflow += g_out;
-                            g_out
-                        } else if u >= 0.0 {
-                            f.mass[l] * u
-                        } else {
-                            f.mass[grid.cell(i, j, k)] * u
-                        }
-                    };
-                    if c[a] > 0 {
-                        let mut cl = c;
-                        cl[a] -= 1;
-                        dm[grid.cell(cl[0], cl[1], cl[2])] -= flux * inv_h;
+                        dm[r] += g_in * inv_h;
+                        continue;
                     }
-                    if c[a] < n[a] {
-                        dm[grid.cell(i, j, k)] += flux * inv_h;
+                    let mut cl = c;
+                    cl[a] -= 1;
+                    let l = grid.cell(cl[0], cl[1], cl[2]);
+                    if c[a] == n[a] {
+                        let rho_up = if u >= 0.0 { f.density[l] } else { rho0 };
+                        let g_out = f.porosity[l] * rho_up * u;
+                        outflow += g_out;
+                        dm[l] -= g_out * inv_h;
+                        continue;
                     }
+                    let r = grid.cell(i, j, k);
+                    let rho_up = if u >= 0.0 { f.density[l] } else { f.density[r] };
+                    let flux = f.porosity[l].min(f.porosity[r]) * rho_up * u * inv_h;
+                    dm[l] -= flux;
+                    dm[r] += flux;
                 }
             }
         }
@@ -448,7 +457,7 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
     f.mass_out += dt * area_y * outflow;
 
     // 4: equation of state and pressure gradients.
-    for c in 0..grid.cells() {
+    for c in 0..nc {
         f.mass[c] += dt * dm[c];
         f.density[c] = f.mass[c] / f.porosity[c];
         f.pressure[c] = f.density[c] * c2;

@@ -80,6 +80,28 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Run every scenario of a folder (prerequisite deposition once, cases resumable), then the
+    /// report.
+    Study {
+        dir: PathBuf,
+        /// Cases run at the same time.
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// Threads in all (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Folder of the run directories.
+        #[arg(long, default_value = "runs")]
+        runs: PathBuf,
+        /// Simulated end time of every case [s].
+        #[arg(long)]
+        until: Option<f64>,
+        /// Report folder (default <runs>/<folder name>_report).
+        #[arg(long)]
+        report: Option<PathBuf>,
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Draw the figures and the Markdown summary of one or more runs.
     Report {
         run_dirs: Vec<PathBuf>,
@@ -207,6 +229,32 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             );
             Ok(())
         }
+        Command::Study {
+            dir,
+            jobs,
+            threads,
+            runs,
+            until,
+            report,
+            quiet,
+        } => {
+            let name = dir
+                .file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_else(|| "study".into());
+            let opts = crate::study::StudyOptions {
+                jobs,
+                threads: threads.unwrap_or_else(|| RunOptions::default().threads),
+                report: report.unwrap_or_else(|| runs.join(format!("{name}_report"))),
+                runs,
+                until,
+                progress: !quiet && std::io::stderr().is_terminal(),
+            };
+            for line in crate::study::study(&dir, registry, &opts)? {
+                println!("{line}");
+            }
+            Ok(())
+        }
         Command::Systems => {
             print!("{}", registry.describe());
             Ok(())
@@ -258,7 +306,7 @@ fn execute(sim: &mut Simulation, dir: &Path, threads: Option<usize>, quiet: bool
 
 /// Makes the scenario's file paths absolute, so the resolved scenario of a run directory works
 /// from anywhere.
-fn absolutize_paths(loaded: &mut LoadedScenario) {
+pub fn absolutize_paths(loaded: &mut LoadedScenario) {
     if let crate::scenario::ParticleSource::Csv { path, .. } = &mut loaded.scenario.particles {
         let resolved = loaded.base_dir.join(&*path);
         *path = std::fs::canonicalize(&resolved).unwrap_or(resolved);

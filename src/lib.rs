@@ -12,6 +12,7 @@ pub mod report;
 pub mod run;
 pub mod scenario;
 pub mod simulation;
+pub mod study;
 
 pub use registry::{Install, ParamDoc, Registry, SystemPlugin};
 pub use scenario::Scenario;

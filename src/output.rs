@@ -221,3 +221,81 @@ pub fn particles_vtk(p: &Particles, time: f64) -> String {
     vector(&mut s, "angular_velocity", &p.angular_velocity);
     s
 }
+
+/// Cells of the charge density maps along x and y (SPEC section 7).
+pub const CHARGE_MAP_CELLS: usize = 20;
+
+/// Charge density maps on a 20 x 20 grid over the column: per cell the positive charge, the
+/// negative charge and the net charge of the particles whose centres lie in it, over the cell
+/// area dx dy [C/m^2]. CSV `ix,iy,x_center,y_center,positive,negative,net`.
+pub fn charge_maps_csv(p: &Particles, column: &triboflow_systems::state::Column) -> String {
+    let n = CHARGE_MAP_CELLS;
+    let (dx, dy) = (column.width / n as f64, column.height / n as f64);
+    let mut cells = vec![[0.0f64; 2]; n * n];
+    for i in 0..p.len() {
+        let x = p.position[i];
+        let (ix, iy) = ((x.x / dx).floor(), (x.y / dy).floor());
+        if ix < 0.0 || iy < 0.0 || ix >= n as f64 || iy >= n as f64 {
+            continue;
+        }
+        let c = &mut cells[iy as usize * n + ix as usize];
+        let q = p.charge[i];
+        c[if q > 0.0 { 0 } else { 1 }] += q;
+    }
+    let area = dx * dy;
+    let mut s = String::from("ix,iy,x_center,y_center,positive,negative,net\n");
+    for iy in 0..n {
+        for ix in 0..n {
+            let [pos, neg] = cells[iy * n + ix];
+            let _ = writeln!(
+                s,
+                "{ix},{iy},{:e},{:e},{:e},{:e},{:e}",
+                (ix as f64 + 0.5) * dx,
+                (iy as f64 + 0.5) * dy,
+                pos / area,
+                neg / area,
+                (pos + neg) / area
+            );
+        }
+    }
+    s
+}
+
+/// Snapshot writer of the charge density maps: `maps/charge_density_<STEP>.csv` and
+/// `maps/index.csv` (`step,time,file`).
+pub fn write_charge_maps(world: &bevy_ecs::world::World, run_dir: &Path, step: u64) -> Result<()> {
+    let dir = run_dir.join("maps");
+    std::fs::create_dir_all(&dir)?;
+    let p = world.resource::<Particles>();
+    let column = world.resource::<triboflow_systems::state::Column>();
+    write_atomic(
+        &dir.join(format!("charge_density_{step:010}.csv")),
+        charge_maps_csv(p, column).as_bytes(),
+    )?;
+    write_step_index(
+        &dir,
+        "charge_density_",
+        world.resource::<triboflow_systems::state::Clock>().dt,
+    )
+}
+
+/// Writes `dir/index.csv` (`step,time,file`) listing the files `<prefix><STEP>.csv` of `dir`.
+pub fn write_step_index(dir: &Path, prefix: &str, dt: f64) -> Result<()> {
+    let mut steps: Vec<u64> = std::fs::read_dir(dir)?
+        .filter_map(|e| {
+            e.ok()?
+                .file_name()
+                .to_str()?
+                .strip_prefix(prefix)?
+                .strip_suffix(".csv")?
+                .parse()
+                .ok()
+        })
+        .collect();
+    steps.sort_unstable();
+    let mut index = String::from("step,time,file\n");
+    for s in steps {
+        index += &format!("{s},{:e},{prefix}{s:010}.csv\n", s as f64 * dt);
+    }
+    write_atomic(&dir.join("index.csv"), index.as_bytes())
+}

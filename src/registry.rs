@@ -260,6 +260,15 @@ impl Install<'_> {
         self.world.resource_mut::<Persisted>().add::<R>(name);
     }
 
+    /// Registers a writer of extra snapshot files (called with the run directory and the step at
+    /// every particle snapshot).
+    pub fn add_snapshot_writer(&mut self, f: crate::simulation::SnapshotWriter) {
+        self.world
+            .resource_mut::<crate::simulation::SnapshotWriters>()
+            .0
+            .push(f);
+    }
+
     /// Registers a function that refreshes entity components from dense state at each sample.
     pub fn add_mirror_sync(&mut self, f: fn(&mut World)) {
         self.world.resource_mut::<MirrorSync>().0.push(f);

@@ -20,6 +20,10 @@ pub struct RunOptions {
     pub progress: bool,
     /// Stop after this many steps of this invocation (used by tests that interrupt a run).
     pub max_steps: Option<u64>,
+    /// Show the progress bar in this group (studies: one bar per case).
+    pub multi: Option<indicatif::MultiProgress>,
+    /// Name shown on the progress bar.
+    pub label: String,
 }
 
 impl Default for RunOptions {
@@ -28,6 +32,8 @@ impl Default for RunOptions {
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             progress: false,
             max_steps: None,
+            multi: None,
+            label: String::new(),
         }
     }
 }
@@ -80,23 +86,11 @@ impl RunDir {
             &dir.join(format!("{name}.csv")),
             particles_csv(p, sim.world.resource::<SpeciesTable>()).as_bytes(),
         )?;
-        let mut steps: Vec<u64> = std::fs::read_dir(&dir)?
-            .filter_map(|e| {
-                e.ok()?
-                    .file_name()
-                    .to_str()?
-                    .strip_prefix("particles_")?
-                    .strip_suffix(".csv")?
-                    .parse()
-                    .ok()
-            })
-            .collect();
-        steps.sort_unstable();
-        let mut index = String::from("step,time,file\n");
-        for s in steps {
-            index += &format!("{s},{:e},particles_{s:010}.csv\n", s as f64 * clock.dt);
+        crate::output::write_step_index(&dir, "particles_", clock.dt)?;
+        for writer in &sim.world.resource::<crate::simulation::SnapshotWriters>().0 {
+            writer(&sim.world, &self.0, clock.step)?;
         }
-        write_atomic(&dir.join("index.csv"), index.as_bytes())
+        Ok(())
     }
 }
 
@@ -120,7 +114,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         .snapshot_interval
         .map(|s| ((s / dt).round() as u64).max(1));
     let n = sim.particles().len() as f64;
-    let bar = progress_bar(opts.progress, end_step, start_step);
+    let bar = progress_bar(opts, end_step, start_step);
     let started = Instant::now();
     let (mut last_checkpoint, mut last_flush, mut last_report) =
         (Instant::now(), Instant::now(), Instant::now());
@@ -206,14 +200,19 @@ fn stop_reason(sim: &Simulation) -> Option<String> {
     })
 }
 
-fn progress_bar(enabled: bool, end: u64, start: u64) -> ProgressBar {
-    if !enabled {
+fn progress_bar(opts: &RunOptions, end: u64, start: u64) -> ProgressBar {
+    if !opts.progress {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::with_draw_target(Some(end), ProgressDrawTarget::stderr_with_hz(4));
+    let bar = match &opts.multi {
+        Some(m) => m.add(bar),
+        None => bar,
+    };
+    bar.set_prefix(opts.label.clone());
     bar.set_style(
         ProgressStyle::with_template(
-            "{bar:30} {percent:>3}% | {msg} | elapsed {elapsed} | ETA {eta}",
+            "{prefix:24} {bar:30} {percent:>3}% | {msg} | elapsed {elapsed} | ETA {eta}",
         )
         .expect("template"),
     );

@@ -58,6 +58,13 @@ impl Observable {
 #[derive(Resource, Default)]
 pub struct Observables(pub Vec<Observable>);
 
+/// Writes a plug-in's part of a snapshot: `(world, run directory, step)`.
+pub type SnapshotWriter = fn(&World, &std::path::Path, u64) -> Result<()>;
+
+/// The plug-ins' snapshot writers, called at every particle snapshot.
+#[derive(Resource, Default)]
+pub struct SnapshotWriters(pub Vec<SnapshotWriter>);
+
 /// Functions that refresh entity components from the dense state (called at each sample).
 #[derive(Resource, Default)]
 pub struct MirrorSync(pub Vec<fn(&mut World)>);
@@ -208,6 +215,7 @@ impl Simulation {
         world.insert_resource(NeighbourList::default());
         world.insert_resource(Observables::default());
         world.insert_resource(MirrorSync::default());
+        world.insert_resource(SnapshotWriters::default());
         world.insert_resource(TimeSeries::default());
         let mut persisted = Persisted::default();
         persisted.add::<Particles>("particles");

@@ -10,28 +10,46 @@ mod common;
 use common::*;
 use std::path::Path;
 use triboflow::Simulation;
+use triboflow::systems::DVec3;
 use triboflow::systems::EPSILON_0;
 use triboflow::systems::charging::{ChargeLedger, CondenserCharging, surface_area};
 use triboflow::systems::electrostatics::{coulomb_pair_force, image_pair_force};
-use triboflow::systems::glam::DVec3;
 use triboflow::systems::state::{ContactEvents, Particles, Partner};
 
 const R: f64 = 5e-5;
 
 /// A quasi-2D scenario with the reference study's two species (high_phi 5.9 V, low_phi 4.1 V)
 /// and walls of steel (3.5 V; `conductive` as given), particles from `rows` (CSV with header).
-struct Setup<'a> {
+struct Setup {
     column: (f64, f64),
-    walls: &'a str,
-    rows: &'a str,
-    time_step: &'a str,
-    systems: &'a str,
+    walls: String,
+    rows: String,
+    time_step: String,
+    systems: String,
     gravity: bool,
 }
 
-impl Setup<'_> {
+impl Setup {
+    fn new(
+        column: (f64, f64),
+        walls: &str,
+        rows: &str,
+        time_step: &str,
+        systems: &str,
+        gravity: bool,
+    ) -> Self {
+        Setup {
+            column,
+            walls: walls.into(),
+            rows: rows.into(),
+            time_step: time_step.into(),
+            systems: systems.into(),
+            gravity,
+        }
+    }
+
     fn text(&self, dir: &Path) -> String {
-        std::fs::write(dir.join("particles.csv"), self.rows).unwrap();
+        std::fs::write(dir.join("particles.csv"), &self.rows).unwrap();
         let gravity = if self.gravity {
             r#"(name: "gravity"),"#
         } else {
@@ -42,12 +60,13 @@ impl Setup<'_> {
     version: 1, name: "charging_test", dimension: Quasi2d,
     column: (width: {w:e}, height: {h:e}, depth: 1e-4),
     materials: [
-        (name: "particle", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3),
+        (name: "particle_hi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 5.9),
+        (name: "particle_lo", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 4.1),
         (name: "steel", youngs_modulus: 210e9, poisson_ratio: 0.3, density: 7800, friction: 0.3, work_function: 3.5),
     ],
     species: [
-        (name: "high_phi", material: "particle", radius: 5e-5, share: 0.5),
-        (name: "low_phi", material: "particle", radius: 5e-5, share: 0.5),
+        (name: "high_phi", material: "particle_hi", radius: 5e-5, share: 0.5),
+        (name: "low_phi", material: "particle_lo", radius: 5e-5, share: 0.5),
     ],
     walls: {walls},
     particles: Csv(path: "particles.csv"),
@@ -61,14 +80,6 @@ impl Setup<'_> {
             ts = self.time_step,
             systems = self.systems,
         )
-        // The species' work functions are set per particle below (materials carry one phi each).
-        .replace(
-            r#"(name: "particle", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3),"#,
-            r#"(name: "particle_hi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 5.9),
-        (name: "particle_lo", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 4.1),"#,
-        )
-        .replace(r#"(name: "high_phi", material: "particle""#, r#"(name: "high_phi", material: "particle_hi""#)
-        .replace(r#"(name: "low_phi", material: "particle""#, r#"(name: "low_phi", material: "particle_lo""#)
     }
 
     fn build(&self, dir: &Path) -> Simulation {
@@ -127,14 +138,14 @@ fn repeated_wall_impacts_follow_the_closed_form() {
             "{HEADER}{}",
             particle(1, [2e-3, R + 5e-6], [0.0, 5.0], species, q0)
         );
-        let setup = Setup {
-            column: (4e-3, 2.0 * R + 10e-6),
-            walls: r#"[(side: Bottom, material: "steel", conductive: true), (side: Top, material: "steel", conductive: true)]"#,
-            rows: &rows,
-            time_step: "Fixed(5e-9)",
-            systems: &format!(r#"{CONTACTS}, (name: "condenser_charging")"#),
-            gravity: false,
-        };
+        let setup = Setup::new(
+            (4e-3, 2.0 * R + 10e-6),
+            r#"[(side: Bottom, material: "steel", conductive: true), (side: Top, material: "steel", conductive: true)]"#,
+            &rows,
+            "Fixed(5e-9)",
+            &format!(r#"{CONTACTS}, (name: "condenser_charging")"#),
+            false,
+        );
         let mut sim = setup.build(dir.path());
         let impacts = record_impacts(&mut sim, 300);
         let area = surface_area(R);
@@ -197,7 +208,7 @@ fn repeated_wall_impacts_follow_the_closed_form() {
 /// round-off (1e-25 C: ~400 transfers of 1e-14 C at a few ulp each).
 #[test]
 fn unlike_pair_pressed_together_goes_to_the_equilibrium_of_its_dv() {
-    for timing in ["per_collision", "incremental"] {
+    for timing in ["PerCollision", "Incremental"] {
         let dir = temp_dir();
         let gap = 4e-6;
         let rows = format!(
@@ -205,16 +216,14 @@ fn unlike_pair_pressed_together_goes_to_the_equilibrium_of_its_dv() {
             particle(1, [R + gap, 1e-3], [5.0, 0.0], "high_phi", 0.0),
             particle(2, [3.0 * R + 3.0 * gap, 1e-3], [-5.0, 0.0], "low_phi", 0.0)
         );
-        let setup = Setup {
-            column: (4.0 * R + 4.0 * gap, 2e-3),
-            walls: r#"[(side: Left, material: "steel"), (side: Right, material: "steel")]"#,
-            rows: &rows,
-            time_step: "Fixed(5e-9)",
-            systems: &format!(
-                r#"{CONTACTS}, (name: "condenser_charging", params: (timing: {timing}))"#
-            ),
-            gravity: false,
-        };
+        let setup = Setup::new(
+            (4.0 * R + 4.0 * gap, 2e-3),
+            r#"[(side: Left, material: "steel"), (side: Right, material: "steel")]"#,
+            &rows,
+            "Fixed(5e-9)",
+            &format!(r#"{CONTACTS}, (name: "condenser_charging", params: (timing: {timing}))"#),
+            false,
+        );
         let mut sim = setup.build(dir.path());
         let mut collisions = 0;
         while collisions < 400 {
@@ -256,7 +265,7 @@ fn unlike_pair_pressed_together_goes_to_the_equilibrium_of_its_dv() {
 
 /// A small chargeable bed: `n` particles of the two species (alternating) on a jittered lattice,
 /// falling under gravity into a conducting column, with random initial velocities.
-fn chargeable_bed(n: usize, extra_systems: &str) -> (tempfile::TempDir, Setup<'static>, String) {
+fn chargeable_bed(n: usize, extra_systems: &str) -> (tempfile::TempDir, Setup) {
     let mut rows = String::from(HEADER);
     let mut seed = 12345u64;
     let mut uniform = move || {
@@ -281,15 +290,11 @@ fn chargeable_bed(n: usize, extra_systems: &str) -> (tempfile::TempDir, Setup<'s
         r#"(name: "neighbour_grid"), (name: "hertz_mindlin", params: (restitution: Some(0.9))), {extra_systems} (name: "integration"), (name: "diagnostics", every: 100)"#
     );
     let dir = temp_dir();
-    let setup = Setup {
-        column: (4e-3, 8e-3),
-        walls: r#"[(side: Left, material: "steel", conductive: true), (side: Right, material: "steel", conductive: true), (side: Bottom, material: "steel", conductive: true)]"#,
-        rows: Box::leak(rows.into_boxed_str()),
-        time_step: "Fixed(3.4e-8)",
-        systems: Box::leak(systems.clone().into_boxed_str()),
-        gravity: true,
-    };
-    (dir, setup, systems)
+    let walls = r#"[(side: Left, material: "steel", conductive: true), (side: Right, material: "steel", conductive: true), (side: Bottom, material: "steel", conductive: true)]"#;
+    (
+        dir,
+        Setup::new((4e-3, 8e-3), walls, &rows, "Fixed(3.4e-8)", &systems, true),
+    )
 }
 
 const ELECTRIC: &str =
@@ -303,7 +308,7 @@ const ELECTRIC: &str =
 /// timeseries column net_charge + charge_to_ground is checked the same way.
 #[test]
 fn total_charge_is_conserved_to_round_off() {
-    let (dir, setup, _) = chargeable_bed(256, ELECTRIC);
+    let (dir, setup) = chargeable_bed(256, ELECTRIC);
     let mut sim = setup.build(dir.path());
     let mut checked = 0;
     for step in 1..=20_000 {
@@ -346,8 +351,8 @@ fn total_charge_is_conserved_to_round_off() {
 /// neutral run does (charge is a passenger): positions bit-identical after 5000 steps.
 #[test]
 fn charging_without_forces_changes_no_trajectory() {
-    let (dir_a, neutral, _) = chargeable_bed(256, "");
-    let (dir_b, charged, _) = chargeable_bed(256, r#"(name: "condenser_charging"),"#);
+    let (dir_a, neutral) = chargeable_bed(256, "");
+    let (dir_b, charged) = chargeable_bed(256, r#"(name: "condenser_charging"),"#);
     let (mut a, mut b) = (neutral.build(dir_a.path()), charged.build(dir_b.path()));
     for _ in 0..5000 {
         a.step();
@@ -366,7 +371,7 @@ fn charging_without_forces_changes_no_trajectory() {
 #[test]
 fn chargeable_run_is_bit_identical_on_one_and_two_threads() {
     let run = |threads: usize| {
-        let (dir, setup, _) = chargeable_bed(256, ELECTRIC);
+        let (dir, setup) = chargeable_bed(256, ELECTRIC);
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -389,7 +394,7 @@ fn chargeable_run_is_bit_identical_on_one_and_two_threads() {
 #[test]
 fn checkpoint_resume_continues_bit_identically() {
     let extra = r#"(name: "condenser_charging"), (name: "coulomb_cutoff", every: 7), (name: "image_force", every: 7),"#;
-    let (dir, setup, _) = chargeable_bed(128, extra);
+    let (dir, setup) = chargeable_bed(128, extra);
     let text = setup.text(dir.path());
     let registry = triboflow::Registry::builtin();
     let loaded =
@@ -417,14 +422,7 @@ fn checkpoint_resume_continues_bit_identically() {
 /// Forces of one step without integration (the integrator would reset them).
 fn forces_of(rows: &str, systems: &str, walls: &str) -> Particles {
     let dir = temp_dir();
-    let setup = Setup {
-        column: (4e-3, 4e-3),
-        walls,
-        rows,
-        time_step: "Fixed(3.4e-8)",
-        systems,
-        gravity: false,
-    };
+    let setup = Setup::new((4e-3, 4e-3), walls, rows, "Fixed(3.4e-8)", systems, false);
     let mut sim = setup.build(dir.path());
     sim.step();
     sim.particles().clone()
@@ -557,14 +555,8 @@ fn multi_rate_applies_the_stored_force_between_updates() {
         particle(1, [1e-3, 1e-3], [0.0; 2], "high_phi", 1e-12),
         particle(2, [1.2e-3, 1e-3], [0.0; 2], "low_phi", 1e-12)
     );
-    let setup = Setup {
-        column: (4e-3, 4e-3),
-        walls: "[]",
-        rows: &rows,
-        time_step: "Fixed(1e-6)",
-        systems: r#"(name: "coulomb_cutoff", every: 5), (name: "integration")"#,
-        gravity: false,
-    };
+    let systems = r#"(name: "coulomb_cutoff", every: 5), (name: "integration")"#;
+    let setup = Setup::new((4e-3, 4e-3), "[]", &rows, "Fixed(1e-6)", systems, false);
     let mut sim = setup.build(dir.path());
     let m = sim.particles().mass[1];
     let dt = sim.clock().dt;
@@ -593,21 +585,65 @@ fn multi_rate_applies_the_stored_force_between_updates() {
     }
 }
 
-/// Multi-rate error measurement (docs/charging.md): a chargeable fluidised-like bed (the small
-/// bed above, 256 particles, charges grown by charging) is run for `STEPS` (default 20000) steps
-/// with Coulomb + image forces updated every step while, at every step, the force of a stale
-/// update k steps old is compared with the fresh one, for k = 10, 30, 100. Prints the RMS and
-/// max relative error of the total electrostatic force per particle, and the effect on a
-/// reference observable (granular temperature and mean |q| after a run with every: k vs k = 1).
+/// Multi-rate electrostatics: the error of updating Coulomb and image forces every k steps
+/// (k = 10, 30, 100) and its effect on observables, printed as the table of docs/charging.md.
+///
+/// State: a fluidized, charged bed, i.e. the final state of the quick-start
+/// (`triboflow run scenarios/quickstart.ron`, or the file named by `MULTI_RATE_STATE`), run at
+/// the reference study's real stiffness and time step (dt = 3.4e-8 s) with the charges scaled to
+/// a mean |q| of `MULTI_RATE_QMEAN` (default 5e-13 C, the order of the wall equilibrium charges
+/// of SPEC section 3). `MULTI_RATE_WARMUP` (default 5000) steps, then `MULTI_RATE_STEPS`
+/// (default 20000) steps per run.
 ///
 /// `cargo test --release --test charging -- --ignored --nocapture multi_rate_electrostatics_error`
 #[test]
 #[ignore]
 fn multi_rate_electrostatics_error() {
-    triboflow::plugins::charging::print_multi_rate_error(
-        std::env::var("STEPS")
+    let env = |name: &str, default: f64| {
+        std::env::var(name)
             .ok()
             .and_then(|s| s.parse().ok())
-            .unwrap_or(20_000),
+            .unwrap_or(default)
+    };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let state = std::env::var("MULTI_RATE_STATE")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| root.join("runs/quickstart/final_state.csv"));
+    assert!(
+        state.exists(),
+        "{} is missing: run `triboflow run scenarios/quickstart.ron` first",
+        state.display()
     );
+    let registry = triboflow::Registry::builtin();
+    let mut loaded =
+        triboflow::Scenario::load(&root.join("scenarios/quickstart.ron"), &registry).unwrap();
+    let particles = format!(
+        r#"particles={{"Csv":{{"path":"{}","species":null}}}}"#,
+        state.display()
+    );
+    for set in [
+        "stiffness_factor=1",
+        r#"time_step={"Fixed":3.4e-8}"#,
+        &particles,
+        "systems.coulomb_cutoff.every=1",
+        "systems.image_force.every=1",
+        "systems.condenser_charging.params.area_scale=1",
+    ] {
+        loaded.scenario.set(set, &registry).unwrap();
+    }
+    let q_mean = env("MULTI_RATE_QMEAN", 5e-13);
+    let rows = triboflow::plugins::charging::multi_rate_study(
+        &loaded,
+        |sim| {
+            let mut p = sim.world.resource_mut::<Particles>();
+            let mean = p.charge.iter().map(|q| q.abs()).sum::<f64>() / p.len() as f64;
+            assert!(mean > 0.0, "the state carries no charge");
+            p.charge.iter_mut().for_each(|q| *q *= q_mean / mean);
+        },
+        env("MULTI_RATE_WARMUP", 5000.0) as u64,
+        env("MULTI_RATE_STEPS", 20000.0) as u64,
+        &[10, 30, 100],
+    )
+    .unwrap();
+    println!("{}", triboflow::plugins::charging::multi_rate_table(&rows));
 }

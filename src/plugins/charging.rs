@@ -240,3 +240,170 @@ impl SystemPlugin for InitialCharge {
         Ok(())
     }
 }
+
+/// One row of the multi-rate study ([`multi_rate_study`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MultiRateRow {
+    /// Update period k of the Coulomb and image forces [DEM steps].
+    pub every: u64,
+    /// Relative RMS error of the applied (stale) electrostatic force over all particles,
+    /// sqrt(sum |F_stale - F|^2 / sum |F|^2), averaged over the steps of the window.
+    pub force_error_mean: f64,
+    /// Largest per-step value of that error.
+    pub force_error_max: f64,
+    /// Time-averaged granular temperature [m^2/s^2] of the run with this period.
+    pub granular_temperature: f64,
+    /// Time-averaged bed height [m] of the run with this period.
+    pub bed_height: f64,
+    /// Total positive charge [C] at the end of the run with this period.
+    pub positive_charge: f64,
+}
+
+/// Measures the error of multi-rate electrostatics on a scenario that lists `coulomb_cutoff`
+/// and/or `image_force` with `every: 1`:
+///
+/// 1. `warmup` steps, then the state is saved;
+/// 2. force error: `steps` steps with updates every step, comparing at each step the fresh
+///    Coulomb + image force with the one a period-k run would apply (the force of the last step
+///    that is a multiple of k), for each k of `periods`;
+/// 3. effect on observables: from the saved state, `steps` steps with every: k for each k (and
+///    k = 1), averaging the granular temperature and bed height every 100 steps; plus a k = 1 run
+///    with one particle displaced by 1e-12 m, whose differences from the k = 1 run are the
+///    chaotic noise floor of the comparison (returned as the row with `every: 0`).
+pub fn multi_rate_study(
+    loaded: &crate::scenario::LoadedScenario,
+    prepare: impl Fn(&mut crate::Simulation),
+    warmup: u64,
+    steps: u64,
+    periods: &[u64],
+) -> Result<Vec<MultiRateRow>> {
+    use triboflow_systems::diagnostics::{bed_height, granular_temperature};
+    use triboflow_systems::state::Column;
+    let mut sim = crate::Simulation::new(loaded)?;
+    prepare(&mut sim);
+    for _ in 0..warmup {
+        sim.step();
+    }
+    let saved = sim.save_state()?;
+    let n = sim.particles().len();
+    let fresh_force = |sim: &crate::Simulation| -> Vec<triboflow_systems::DVec3> {
+        let mut f = vec![triboflow_systems::DVec3::ZERO; n];
+        if let Some(c) = sim.world.get_resource::<CoulombState>() {
+            f.iter_mut().zip(&c.force).for_each(|(a, b)| *a += *b);
+        }
+        if let Some(c) = sim.world.get_resource::<ImageState>() {
+            f.iter_mut().zip(&c.force).for_each(|(a, b)| *a += *b);
+        }
+        f
+    };
+    let mut stale: Vec<Vec<triboflow_systems::DVec3>> = vec![Vec::new(); periods.len()];
+    let mut errors = vec![(0.0f64, 0.0f64); periods.len()];
+    for _ in 0..steps {
+        let step = sim.clock().step;
+        sim.step();
+        let fresh = fresh_force(&sim);
+        let norm: f64 = fresh.iter().map(|f| f.length_squared()).sum();
+        for (k, &every) in periods.iter().enumerate() {
+            if step % every == 0 {
+                stale[k].clone_from(&fresh);
+            }
+            let diff: f64 = stale[k]
+                .iter()
+                .zip(&fresh)
+                .map(|(a, b)| (*a - *b).length_squared())
+                .sum();
+            let e = if norm > 0.0 {
+                (diff / norm).sqrt()
+            } else {
+                0.0
+            };
+            errors[k].0 += e / steps as f64;
+            errors[k].1 = errors[k].1.max(e);
+        }
+    }
+    let run = |every: u64, displace: bool| -> Result<(f64, f64, f64)> {
+        let mut sim = crate::Simulation::resume(loaded, &saved)?;
+        if let Some(mut c) = sim.world.get_resource_mut::<CoulombState>() {
+            c.every = every;
+        }
+        if let Some(mut c) = sim.world.get_resource_mut::<ImageState>() {
+            c.every = every;
+        }
+        if displace {
+            sim.world.resource_mut::<Particles>().position[0].x += 1e-12;
+        }
+        let dimension = sim.world.resource::<Column>().dimension;
+        let (mut tg, mut h, mut samples) = (0.0, 0.0, 0.0);
+        for s in 0..steps {
+            sim.step();
+            if s % 100 == 99 {
+                tg += granular_temperature(sim.particles(), dimension);
+                h += bed_height(sim.particles());
+                samples += 1.0;
+            }
+        }
+        Ok((
+            tg / samples,
+            h / samples,
+            charging::positive_charge(sim.particles()),
+        ))
+    };
+    let mut rows = Vec::new();
+    let mut push = |every: u64, err: (f64, f64), obs: (f64, f64, f64)| {
+        rows.push(MultiRateRow {
+            every,
+            force_error_mean: err.0,
+            force_error_max: err.1,
+            granular_temperature: obs.0,
+            bed_height: obs.1,
+            positive_charge: obs.2,
+        })
+    };
+    push(1, (0.0, 0.0), run(1, false)?);
+    push(0, (0.0, 0.0), run(1, true)?);
+    for (k, &every) in periods.iter().enumerate() {
+        if every > 1 {
+            push(every, errors[k], run(every, false)?);
+        }
+    }
+    Ok(rows)
+}
+
+/// The study as a Markdown table: force errors, and the observables relative to k = 1 next to
+/// the noise floor (row "k = 1, x0 + 1e-12 m").
+pub fn multi_rate_table(rows: &[MultiRateRow]) -> String {
+    let base = rows.iter().find(|r| r.every == 1).expect("k = 1 row");
+    let rel = |a: f64, b: f64| if b != 0.0 { (a - b) / b } else { 0.0 };
+    let mut out = String::from(
+        "| k | force error (mean RMS) | force error (max) | granular temperature | bed height | positive charge |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let label = if r.every == 0 {
+            "1, x0 + 1e-12 m".to_string()
+        } else {
+            r.every.to_string()
+        };
+        let (tg, h, q) = if r.every == 1 {
+            (
+                format!("{:.4e} m^2/s^2", r.granular_temperature),
+                format!("{:.4e} m", r.bed_height),
+                format!("{:.4e} C", r.positive_charge),
+            )
+        } else {
+            (
+                format!(
+                    "{:+.2e}",
+                    rel(r.granular_temperature, base.granular_temperature)
+                ),
+                format!("{:+.2e}", rel(r.bed_height, base.bed_height)),
+                format!("{:+.2e}", rel(r.positive_charge, base.positive_charge)),
+            )
+        };
+        out += &format!(
+            "| {label} | {:.2e} | {:.2e} | {tg} | {h} | {q} |\n",
+            r.force_error_mean, r.force_error_max
+        );
+    }
+    out
+}

@@ -101,8 +101,8 @@ impl SystemPlugin for GasParams {
     const STEP: StepSet = StepSet::GasUpdate;
     const DOC: &'static str = "Isothermal compressible volume-averaged gas (model A) on a staggered nx x ny (x nz) grid:\n\
         d(eps rho)/dt + div(eps rho u) = 0, eps rho Du/Dt = -eps grad p + eps mu lap u + eps rho g - F_pf/V, p = rho R T/M.\n\
-        Explicit forward-backward acoustic step dt_f = every x dt (every = 1: chosen from dt_f (c + max_gas_speed)\n\
-        sqrt(sum 1/h^2) <= cfl), drag implicit. Inlet at the base with superficial velocity v_g (mass flux rho v_g,\n\
+        Gas (coupling) step dt_f = every x dt in `substeps` explicit forward-backward acoustic sub-steps (every = 1:\n\
+        chosen from (dt_f/substeps) (c + max_gas_speed) sqrt(sum 1/h^2) <= cfl), drag implicit. Inlet at the base with superficial velocity v_g (mass flux rho v_g,\n\
         constant or a piecewise-linear schedule), outlet at the top at p0, no-slip or free-slip side walls.";
     const PARAMS: &'static [ParamDoc] = &[
         ParamDoc {
@@ -177,12 +177,14 @@ impl SystemPlugin for GasParams {
             period_from_cfl(&grid, self, dt)
         };
         let c = self.properties().sound_speed_squared().sqrt();
-        let courant = every as f64 * dt * c * inverse_length(&grid);
+        let dt_sub = every as f64 * dt / self.substeps as f64;
+        let courant = dt_sub * c * inverse_length(&grid);
         if courant > 1.0 {
             bail!(
-                "gas step every {every} DEM steps (dt_f = {:e} s) violates the acoustic limit: Courant number {courant:.3} > 1 \
-                 (c = {c:.1} m/s, cells {:e} x {:e} m); lower `every` or leave it at 1",
-                every as f64 * dt,
+                "gas step every {every} DEM steps in {} sub-steps (dt = {dt_sub:e} s) violates the acoustic limit: \
+                 Courant number {courant:.3} > 1 (c = {c:.1} m/s, cells {:e} x {:e} m); lower `every`, raise `substeps` \
+                 or leave `every` at 1",
+                self.substeps,
                 grid.h[0],
                 grid.h[1]
             );
@@ -192,6 +194,7 @@ impl SystemPlugin for GasParams {
             self.properties(),
             every as f64 * dt,
             every,
+            self.substeps,
         ));
         ctx.world.insert_resource(self.clone());
         ctx.world.insert_resource(GasTimers::default());
@@ -200,7 +203,7 @@ impl SystemPlugin for GasParams {
         spawn_gas_cells(ctx.world);
         ctx.add_mirror_sync(sync_gas_components);
         ctx.add_observable("pressure_drop", |w| {
-            w.resource::<GasField>().pressure_drop()
+            w.resource::<GasField>().pressure_drop(gravity_down(w))
         });
         ctx.add_observable("pressure_drop_rows", |w| {
             w.resource::<GasField>().row_pressure_drop()
@@ -217,6 +220,11 @@ impl SystemPlugin for GasParams {
         ctx.add_observable("gas_mass", |w| w.resource::<GasField>().total_mass());
         Ok(())
     }
+}
+
+/// The downward gravity -g_y [m/s^2] (0 without the `gravity` system).
+fn gravity_down(w: &World) -> f64 {
+    w.get_resource::<Gravity>().map_or(0.0, |g| -g.0.y)
 }
 
 /// Weight of the particles per column cross-section, sum m_p |g| / (width depth) [Pa]: the

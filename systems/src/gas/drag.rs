@@ -201,7 +201,9 @@ fn drag_coefficients_k<const K: usize>(
 }
 
 /// Second half at a gas step, after the gas update: f_d = beta_p (u_new(x_p) - v_p) and
-/// f_p = -V_p grad p(x_p) for every particle.
+/// f_p = -V_p grad p(x_p) for every particle, u_new and grad p the averages over the acoustic
+/// sub-steps (`mean_velocity`, `mean_pressure_gradient`): the drag is linear in u_new, so its sum
+/// is still minus the (averaged) gas momentum source to round-off.
 pub fn particle_forces(
     field: &GasField,
     p: &Particles,

@@ -406,32 +406,39 @@ pub struct GasField {
     /// Sum over particles of w_pf beta_p v_p,a on the faces of axis a [N].
     pub drag_particle_momentum: [Vec<f64>; 3],
     /// Momentum source on the gas from the drag, -sum_p w_pf beta_p (u_f - v_p,a), on the faces of
-    /// axis a [N], of the last gas step.
+    /// axis a [N], averaged over the acoustic sub-steps of the last gas step.
     pub momentum_source: [Vec<f64>; 3],
     /// Pressure gradient component a on the faces of axis a [Pa/m] (0 on walls and the inlet).
     pub pressure_gradient: [Vec<f64>; 3],
+    /// Face velocity and pressure gradient averaged over the sub-steps of the last gas step (what
+    /// the particles feel until the next one).
+    pub mean_velocity: [Vec<f64>; 3],
+    pub mean_pressure_gradient: [Vec<f64>; 3],
     /// Current superficial inlet velocity v_g [m/s].
     pub inlet_velocity: f64,
     /// Cumulative gas mass that entered at the base [kg].
     pub mass_in: f64,
     /// Cumulative gas mass that left at the top [kg].
     pub mass_out: f64,
-    /// Gas time step dt_f [s] and its period in DEM steps.
+    /// Gas (coupling) step dt_f [s], its period in DEM steps and its number of acoustic sub-steps
+    /// (each of dt_f / substeps).
     pub dt: f64,
     pub every: u64,
-    /// Gas steps done.
+    pub substeps: u64,
+    /// Acoustic sub-steps done.
     pub steps: u64,
     /// Simulated time of the gas [s].
     pub time: f64,
-    /// Largest acoustic Courant number dt_f (c + |u|) sqrt(sum 1/h^2) of the last step.
+    /// Largest acoustic Courant number dt_sub (c + |u|) sqrt(sum 1/h^2) of the last sub-step.
     pub courant: f64,
     /// False until the first gas step has set the initial state from the porosity.
     pub initialized: bool,
 }
 
 impl GasField {
-    /// A column of gas at rest at p0 with eps = 1 (the state is initialised at the first step).
-    pub fn new(grid: GasGrid, gas: GasProperties, dt: f64, every: u64) -> GasField {
+    /// A column of gas at rest at p0 with eps = 1 (the state is initialised at the first step);
+    /// gas steps of `dt` every `every` DEM steps, each of `substeps` acoustic sub-steps.
+    pub fn new(grid: GasGrid, gas: GasProperties, dt: f64, every: u64, substeps: u64) -> GasField {
         let nc = grid.cells();
         let rho0 = gas.density(gas.outlet_pressure);
         let faces = |a: usize| vec![0.0; grid.faces(a)];
@@ -448,11 +455,14 @@ impl GasField {
             drag_particle_momentum: [faces(0), faces(1), faces(2)],
             momentum_source: [faces(0), faces(1), faces(2)],
             pressure_gradient: [faces(0), faces(1), faces(2)],
+            mean_velocity: [faces(0), faces(1), faces(2)],
+            mean_pressure_gradient: [faces(0), faces(1), faces(2)],
             inlet_velocity: 0.0,
             mass_in: 0.0,
             mass_out: 0.0,
             dt,
             every,
+            substeps: substeps.max(1),
             steps: 0,
             time: 0.0,
             courant: 0.0,
@@ -526,18 +536,25 @@ impl GasField {
         s / (g.n[0] * g.n[2]) as f64
     }
 
-    /// Mean pressure on the inlet plane y = 0, extrapolated linearly from the first two rows [Pa].
-    pub fn inlet_pressure(&self) -> f64 {
-        if self.grid.n[1] < 2 {
-            return self.row_pressure(0);
+    /// Mean pressure on the inlet plane y = 0 [Pa]: the first row plus the gas head of half a cell.
+    /// No drag acts on the gas below the first row's centre (the inlet face is prescribed and the
+    /// particles there load the first free face), so this is the pressure the whole bed holds up.
+    pub fn inlet_pressure(&self, gravity: f64) -> f64 {
+        let g = &self.grid;
+        let mut rho = 0.0;
+        for k in 0..g.n[2] {
+            for i in 0..g.n[0] {
+                rho += self.density[g.cell(i, 0, k)];
+            }
         }
-        1.5 * self.row_pressure(0) - 0.5 * self.row_pressure(1)
+        rho /= (g.n[0] * g.n[2]) as f64;
+        self.row_pressure(0) + rho * gravity * 0.5 * g.h[1]
     }
 
     /// Pressure drop over the column: mean pressure on the inlet plane minus the outlet pressure
-    /// p0 (the pressure of the outlet plane by the boundary condition) [Pa].
-    pub fn pressure_drop(&self) -> f64 {
-        self.inlet_pressure() - self.gas.outlet_pressure
+    /// p0 (the pressure of the outlet plane by the boundary condition) [Pa]; `gravity` = -g_y.
+    pub fn pressure_drop(&self, gravity: f64) -> f64 {
+        self.inlet_pressure(gravity) - self.gas.outlet_pressure
     }
 
     /// Mean pressure of the first cell row minus that of the last (the cell-row reading of the
@@ -576,6 +593,20 @@ impl GasField {
         for a in 0..3 {
             if self.grid.active(a) {
                 u[a] = self.grid.face_stencil(a, x).interpolate(&self.velocity[a]);
+            }
+        }
+        u
+    }
+
+    /// Sub-step-averaged gas velocity (what the drag of the last gas step used) at x [m/s].
+    pub fn interpolate_mean_velocity(&self, x: DVec3) -> DVec3 {
+        let mut u = DVec3::ZERO;
+        for a in 0..3 {
+            if self.grid.active(a) {
+                u[a] = self
+                    .grid
+                    .face_stencil(a, x)
+                    .interpolate(&self.mean_velocity[a]);
             }
         }
         u

@@ -126,7 +126,8 @@ pub struct GasTimers {
 }
 
 /// One gas step at DEM time `t` without the ECS: inlet velocity from the schedule, first-step
-/// initialisation, drag coefficients, gas update, particle forces (`drag` given: coupled).
+/// initialisation, drag coefficients, `substeps` acoustic sub-steps, sub-step averages, particle
+/// forces (`drag` given: coupled).
 pub fn coupled_gas_step(
     field: &mut GasField,
     params: &GasParams,
@@ -139,13 +140,51 @@ pub fn coupled_gas_step(
     if !field.initialized {
         initialize(field, g, v_in);
     }
-    match drag {
-        Some((d, forces)) => {
-            drag::drag_coefficients(field, p, forces, d.two_way);
-            advance(field, params.side_walls, g, v_in);
-            drag::particle_forces(field, p, forces, d);
+    let mut drag = drag;
+    if let Some((d, forces)) = drag.as_mut() {
+        drag::drag_coefficients(field, p, forces, d.two_way);
+    }
+    let n = field.substeps.max(1);
+    let dt = field.dt / n as f64;
+    if n == 1 {
+        advance(field, params.side_walls, g, v_in, dt);
+        for a in 0..3 {
+            field.mean_velocity[a].clone_from(&field.velocity[a]);
+            field.mean_pressure_gradient[a].clone_from(&field.pressure_gradient[a]);
         }
-        None => advance(field, params.side_walls, g, v_in),
+    } else {
+        let zero = |f: &GasField| [0, 1, 2].map(|a| vec![0.0; f.grid.faces(a)]);
+        let (mut su, mut sg, mut ss) = (zero(field), zero(field), zero(field));
+        for _ in 0..n {
+            advance(field, params.side_walls, g, v_in, dt);
+            for a in 0..3 {
+                for (acc, x) in su[a].iter_mut().zip(&field.velocity[a]) {
+                    *acc += x;
+                }
+                for (acc, x) in sg[a].iter_mut().zip(&field.pressure_gradient[a]) {
+                    *acc += x;
+                }
+                for (acc, x) in ss[a].iter_mut().zip(&field.momentum_source[a]) {
+                    *acc += x;
+                }
+            }
+        }
+        let inv = 1.0 / n as f64;
+        for a in 0..3 {
+            for v in su[a]
+                .iter_mut()
+                .chain(sg[a].iter_mut())
+                .chain(ss[a].iter_mut())
+            {
+                *v *= inv;
+            }
+        }
+        field.mean_velocity = su;
+        field.mean_pressure_gradient = sg;
+        field.momentum_source = ss;
+    }
+    if let Some((d, forces)) = drag {
+        drag::particle_forces(field, p, forces, d);
     }
 }
 

@@ -72,10 +72,18 @@ pub fn hoomans(eps_2d: f64) -> f64 {
 /// into its own buffer (in parallel), the buffers added in chunk order (deterministic on any
 /// thread count). Sums to the particles' total volume (area).
 pub fn deposit_solid(field: &GasField, p: &Particles, mapping: PorosityMapping) -> Vec<f64> {
-    if field.grid.n[2] == 1 { deposit_solid_k::<4>(field, p, mapping) } else { deposit_solid_k::<8>(field, p, mapping) }
+    if field.grid.n[2] == 1 {
+        deposit_solid_k::<4>(field, p, mapping)
+    } else {
+        deposit_solid_k::<8>(field, p, mapping)
+    }
 }
 
-fn deposit_solid_k<const K: usize>(field: &GasField, p: &Particles, mapping: PorosityMapping) -> Vec<f64> {
+fn deposit_solid_k<const K: usize>(
+    field: &GasField,
+    p: &Particles,
+    mapping: PorosityMapping,
+) -> Vec<f64> {
     let grid = field.grid;
     let nc = grid.cells();
     let buffers = map_chunks(p.len(), |range| {

@@ -22,8 +22,9 @@
 //! 1. predictor on every free face: u* = u + dt_f (-(dp/dx_a)/rho_f + g_a + mu lap u / rho_f
 //!    - u . grad u) with the pressure of the old step, first-order upwind convection (transverse
 //!    velocity from the cell centres), tangential ghosts at the walls;
-//! 2. implicit drag: m_f V u_new = m_f V u* - dt_f (B u_new - B_v), with B = sum_p w_pf beta_p and
-//!    B_v = sum_p w_pf beta_p v_p (see `drag`): u_new = (m_f V u* + dt_f B_v)/(m_f V + dt_f B); the
+//! 2. implicit drag: m_f V_f u_new = m_f V_f u* - dt_f (B u_new - B_v) (V_f = V, V/2 on the outlet
+//!    face), with B = sum_p w_pf beta_p and
+//!    B_v = sum_p w_pf beta_p v_p (see `drag`): u_new = (m_f V_f u* + dt_f B_v)/(m_f V_f + dt_f B); the
 //!    gas gets the momentum source S_f = -(B u_new - B_v), whose sum over the faces is exactly minus
 //!    the sum of the particles' drag beta_p (u_new(x_p) - v_p);
 //! 3. continuity with the new velocity, mass flux per area eps_f rho_up u_f (rho upwind) on every
@@ -70,6 +71,10 @@ pub struct GasParams {
     pub side_walls: SideWalls,
     /// Acoustic Courant number used to choose the gas period when `every` is 1.
     pub cfl: f64,
+    /// Acoustic sub-steps per gas step: the particles' drag, porosity and forces are updated once
+    /// per gas step, the gas advances `substeps` times with them (frozen particle velocities) and
+    /// the particles get the drag of the sub-step-averaged gas velocity.
+    pub substeps: u64,
     /// Gas speed bound [m/s] added to c in the choice of the period.
     pub max_gas_speed: f64,
     /// Molar mass M [kg/mol].
@@ -90,7 +95,8 @@ impl Default for GasParams {
             inlet_velocity: 0.0,
             schedule: Vec::new(),
             side_walls: SideWalls::NoSlip,
-            cfl: 0.5,
+            cfl: 0.8,
+            substeps: 1,
             max_gas_speed: 5.0,
             molar_mass: g.molar_mass,
             temperature: g.temperature,
@@ -129,6 +135,9 @@ impl GasParams {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(format!("{name} must be > 0, got {v}"));
             }
+        }
+        if self.substeps < 1 {
+            return Err("substeps must be >= 1".into());
         }
         if self.cfl > 1.0 {
             return Err(format!(
@@ -193,11 +202,12 @@ pub fn inverse_length(grid: &super::field::GasGrid) -> f64 {
         .sqrt()
 }
 
-/// Gas period in DEM steps from the acoustic condition dt_f (c + u_max) sqrt(sum 1/h^2) <= cfl.
+/// Gas period in DEM steps from the acoustic condition on the sub-step,
+/// (dt_f / substeps) (c + max_gas_speed) sqrt(sum 1/h^2) <= cfl.
 pub fn period_from_cfl(grid: &super::field::GasGrid, params: &GasParams, dt_dem: f64) -> u64 {
     let c = params.properties().sound_speed_squared().sqrt();
     let dt_max = params.cfl / ((c + params.max_gas_speed) * inverse_length(grid));
-    ((dt_max / dt_dem).floor() as u64).max(1)
+    ((params.substeps as f64 * dt_max / dt_dem).floor() as u64).max(1)
 }
 
 /// Sets the initial gas state from the current porosity: discrete hydrostatic balance of every
@@ -275,14 +285,13 @@ pub fn update_pressure_gradient(f: &mut GasField) {
     }
 }
 
-/// One gas step of length `f.dt` with superficial inlet velocity `v_in` and gravity `g` (see the
-/// module docs). The drag arrays `drag_coefficient` and `drag_particle_momentum` must hold this
-/// step's particle contributions (zero for a gas without particles).
-pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
+/// One acoustic step of length `dt` with superficial inlet velocity `v_in` and gravity `g` (see
+/// the module docs). The drag arrays `drag_coefficient` and `drag_particle_momentum` must hold
+/// the particle contributions (zero for a gas without particles).
+pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64) {
     let grid = f.grid;
     let n = grid.n;
     let nc = grid.cells();
-    let dt = f.dt;
     let vol = grid.volume();
     let c2 = f.gas.sound_speed_squared();
     let p0 = f.gas.outlet_pressure;
@@ -393,7 +402,8 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64) {
                     }
                     let accel = -dp * inv_h / rho_f + g[a] + mu * lap / rho_f - conv;
                     let u_star = u + dt * accel;
-                    let inertia = m_f * vol;
+                    // The outlet face's control volume is the upper half of the top cell.
+                    let inertia = if top { 0.5 * m_f * vol } else { m_f * vol };
                     let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
                     f.momentum_source[a][face] = -(beta[face] * u_new - bv[face]);
                     new_u[face] = u_new;

@@ -57,7 +57,7 @@ fn stencil_weights_sum_to_one_everywhere_including_walls() {
 #[test]
 fn porosity_deposit_is_conservative() {
     let g = reference_grid();
-    let field = GasField::new(g, GasProperties::default(), 1e-6, 1);
+    let field = GasField::new(g, GasProperties::default(), 1e-6, 1, 1);
     let sp = species(5e-5);
     let mut p = Particles::default();
     let mut s = 11;
@@ -135,7 +135,7 @@ fn hydrostatic_initial_state_is_discretely_steady() {
     let g = reference_grid();
     let params = GasParams::default();
     let dt = 0.4 / ((params.properties().sound_speed_squared().sqrt()) * inverse_length(&g));
-    let mut f = GasField::new(g, params.properties(), dt, 1);
+    let mut f = GasField::new(g, params.properties(), dt, 1, 1);
     // A porosity step in the middle of the column: the balance must hold across it too.
     for c in 0..g.cells() {
         if g.coords(c)[1] < 30 {
@@ -145,7 +145,7 @@ fn hydrostatic_initial_state_is_discretely_steady() {
     let grav = DVec3::new(0.0, -9.81, 0.0);
     initialize(&mut f, grav, 0.0);
     for _ in 0..200 {
-        advance(&mut f, SideWalls::NoSlip, grav, 0.0);
+        advance(&mut f, SideWalls::NoSlip, grav, 0.0, dt);
     }
     let umax = f
         .velocity
@@ -154,7 +154,7 @@ fn hydrostatic_initial_state_is_discretely_steady() {
         .fold(0.0f64, |m, u| m.max(u.abs()));
     // Round-off of p ~ 1e5 Pa (1e-11 Pa) drives at most ~1e-11 m/s per step.
     assert!(umax < 1e-8, "spurious velocity {umax}");
-    let head = f.pressure_drop();
+    let head = f.pressure_drop(9.81);
     let rho = f.gas.density(f.gas.outlet_pressure);
     assert!(
         (head - rho * 9.81 * 32e-3).abs() < 1e-3 * rho * 9.81 * 32e-3,

@@ -1,0 +1,199 @@
+//! `triboflow study DIR`: every scenario of a folder as one job. Cases whose particle file is a
+//! run's `final_state.csv` that does not exist yet get that run first (the deposition, from the
+//! folder or its parent), once; then the cases run `jobs` at a time, each resumed from its
+//! checkpoint if it was interrupted and skipped if it already finished; then the report.
+
+use crate::registry::Registry;
+use crate::run::{RunDir, RunOptions, run};
+use crate::scenario::{LoadedScenario, ParticleSource, Scenario};
+use crate::simulation::Simulation;
+use anyhow::{Context, Result, bail};
+use indicatif::MultiProgress;
+use std::collections::VecDeque;
+use std::path::{Component, Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+/// How to run a study.
+#[derive(Clone, Debug)]
+pub struct StudyOptions {
+    /// Cases run at the same time.
+    pub jobs: usize,
+    /// Threads in all (each case gets threads / jobs).
+    pub threads: usize,
+    /// Where run directories go (`<runs>/<scenario name>`).
+    pub runs: PathBuf,
+    /// Simulated end time of every case, overriding the scenarios.
+    pub until: Option<f64>,
+    /// Where the report goes.
+    pub report: PathBuf,
+    pub progress: bool,
+}
+
+/// `a/b/../c` -> `a/c` without touching the file system.
+fn normalize(path: &Path) -> PathBuf {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut out = PathBuf::new();
+    for c in absolute.components() {
+        match c {
+            Component::ParentDir => {
+                out.pop();
+            }
+            Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    out
+}
+
+fn scenarios_in(dir: &Path, registry: &Arc<Registry>) -> Result<Vec<LoadedScenario>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| Some(e.ok()?.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "ron"))
+        .collect();
+    files.sort();
+    files
+        .iter()
+        .map(|f| Scenario::load(f, registry).map_err(anyhow::Error::from))
+        .collect()
+}
+
+/// The run directory of a scenario in this study.
+fn run_dir(opts: &StudyOptions, s: &LoadedScenario) -> PathBuf {
+    opts.runs.join(&s.scenario.name)
+}
+
+/// Runs one case to its end: new, resumed, or skipped when already finished.
+fn run_case(
+    loaded: &LoadedScenario,
+    opts: &StudyOptions,
+    threads: usize,
+    registry: &Arc<Registry>,
+    multi: &MultiProgress,
+) -> Result<String> {
+    let dir = run_dir(opts, loaded);
+    let mut loaded = loaded.clone();
+    if let Some(t) = opts.until {
+        loaded.scenario.duration = t;
+    }
+    let checkpoint = dir.join("checkpoint.bin");
+    let mut sim = if checkpoint.exists() {
+        let mut sim = crate::cli::resume_simulation(&dir, opts.until, registry)?;
+        sim.scenario.duration = loaded.scenario.duration;
+        let c = sim.clock();
+        if c.step as f64 * c.dt >= loaded.scenario.duration * (1.0 - 1e-9) {
+            return Ok(format!(
+                "{}: already finished at t = {:.4} s",
+                loaded.scenario.name,
+                c.time()
+            ));
+        }
+        sim
+    } else {
+        crate::cli::absolutize_paths(&mut loaded);
+        Simulation::new(&loaded).with_context(|| format!("case {}", loaded.scenario.name))?
+    };
+    let opts_run = RunOptions {
+        threads,
+        progress: opts.progress,
+        max_steps: None,
+        multi: Some(multi.clone()),
+        label: loaded.scenario.name.clone(),
+    };
+    let s = run(&mut sim, &RunDir::create(&dir)?, &opts_run)?;
+    Ok(format!(
+        "{}: {} at t = {:.4} s, {:.0} s wall, {:.3e} particle-steps/s",
+        loaded.scenario.name,
+        s.reason,
+        s.simulated_time,
+        s.wall_seconds,
+        s.particle_steps_per_second
+    ))
+}
+
+/// Runs the study of folder `dir` and writes its report; returns one line per case.
+pub fn study(dir: &Path, registry: &Arc<Registry>, opts: &StudyOptions) -> Result<Vec<String>> {
+    let cases = scenarios_in(dir, registry)?;
+    if cases.is_empty() {
+        bail!("{}: no scenarios (*.ron)", dir.display());
+    }
+    let mut candidates = cases.clone();
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        candidates.extend(scenarios_in(parent, registry).unwrap_or_default());
+    }
+    // Prerequisites: the scenarios whose run directory holds a case's missing particle file.
+    let mut prerequisites: Vec<LoadedScenario> = Vec::new();
+    for case in &cases {
+        if let ParticleSource::Csv { path, .. } = &case.scenario.particles {
+            let file = case.resolve(path);
+            if file.exists() {
+                continue;
+            }
+            let needed = normalize(file.parent().unwrap_or(Path::new(".")));
+            let maker = candidates
+                .iter()
+                .find(|c| normalize(&run_dir(opts, c)) == needed)
+                .with_context(|| format!("{}: its particle file {} does not exist and no scenario of the study makes it", case.file, file.display()))?;
+            if !prerequisites
+                .iter()
+                .any(|p| p.scenario.name == maker.scenario.name)
+            {
+                prerequisites.push(maker.clone());
+            }
+        }
+    }
+    let multi = if opts.progress {
+        MultiProgress::new()
+    } else {
+        MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden())
+    };
+    let mut lines = Vec::new();
+    for p in &prerequisites {
+        let mut p = p.clone();
+        p.scenario.duration = p.scenario.duration.max(0.0);
+        let no_until = StudyOptions {
+            until: None,
+            ..opts.clone()
+        };
+        lines.push(run_case(&p, &no_until, opts.threads, registry, &multi)?);
+    }
+    let studied: Vec<LoadedScenario> = cases
+        .into_iter()
+        .filter(|c| {
+            !prerequisites
+                .iter()
+                .any(|p| p.scenario.name == c.scenario.name)
+        })
+        .collect();
+    let queue = Mutex::new(studied.iter().collect::<VecDeque<_>>());
+    let results = Mutex::new(Vec::new());
+    let jobs = opts.jobs.clamp(1, studied.len().max(1));
+    let threads = (opts.threads / jobs).max(1);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                while let Some(case) = queue.lock().unwrap().pop_front() {
+                    let r = run_case(case, opts, threads, registry, &multi);
+                    results
+                        .lock()
+                        .unwrap()
+                        .push(r.map_err(|e| format!("{}: {e:#}", case.scenario.name)));
+                }
+            });
+        }
+    });
+    for r in results.into_inner().unwrap() {
+        lines.push(r.map_err(anyhow::Error::msg)?);
+    }
+    let dirs: Vec<PathBuf> = studied.iter().map(|c| run_dir(opts, c)).collect();
+    crate::report::write_report(
+        &dirs,
+        &opts.report,
+        &crate::report::ReportOptions { times: None },
+    )?;
+    lines.push(format!(
+        "report: {}",
+        opts.report.join("summary.md").display()
+    ));
+    Ok(lines)
+}

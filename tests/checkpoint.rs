@@ -1,0 +1,193 @@
+//! Checkpoint and resume: a stopped or killed run, resumed, gives files bit-identical to an
+//! uninterrupted run (small coupled chargeable case: contacts, charging, Coulomb, image, gas);
+//! a corrupted or incompatible checkpoint is refused with a clear error.
+
+mod common;
+use std::path::Path;
+use std::process::Command;
+use triboflow::checkpoint::Checkpoint;
+use triboflow::run::{RunDir, RunOptions, run};
+
+const SCENARIO: &str = r#"Scenario(
+    version: 1, name: "resume", seed: 3, dimension: Quasi2d,
+    column: (width: 1.2e-3, height: 6e-3, depth: 1e-4),
+    materials: [
+        (name: "hi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, work_function: 5.9),
+        (name: "lo", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, work_function: 4.1),
+        (name: "steel", youngs_modulus: 210e9, poisson_ratio: 0.3, density: 7800, work_function: 3.5),
+    ],
+    species: [(name: "hi", material: "hi", radius: 5e-5, share: 0.5), (name: "lo", material: "lo", radius: 5e-5, share: 0.5)],
+    walls: [(side: Left, material: "steel", conductive: true), (side: Right, material: "steel", conductive: true), (side: Bottom, material: "steel", conductive: true)],
+    particles: Insert(count: 120, region: (min: (0, 0, 0), max: (1.2e-3, 3e-3, 0))),
+    stiffness_factor: 0.01,
+    time_step: RayleighFraction(0.3),
+    duration: 0.01,
+    systems: [
+        (name: "neighbour_grid"),
+        (name: "hertz_mindlin", params: (restitution: Some(0.9))),
+        (name: "condenser_charging"),
+        (name: "coulomb_cutoff", every: 10),
+        (name: "image_force", every: 10),
+        (name: "porosity"),
+        (name: "di_felice_drag"),
+        (name: "gas", params: (cells: (3, 15, 1), inlet_velocity: 0.1)),
+        (name: "gravity"),
+        (name: "integration"),
+        (name: "diagnostics", every: 250),
+    ],
+    output: (snapshot_interval: Some(0.0025), checkpoint_steps: Some(3000)),
+)"#;
+
+const FILES: [&str; 2] = ["timeseries.csv", "final_state.csv"];
+
+fn read_all(dir: &Path) -> Vec<String> {
+    FILES
+        .iter()
+        .map(|f| std::fs::read_to_string(dir.join(f)).unwrap())
+        .collect()
+}
+
+fn uninterrupted(base: &Path, scenario: &str) -> Vec<String> {
+    let mut sim = common::build(scenario, base.to_path_buf());
+    let out = RunDir::create(&base.join("full")).unwrap();
+    run(
+        &mut sim,
+        &out,
+        &RunOptions {
+            threads: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    read_all(&out.0)
+}
+
+#[test]
+fn stopped_and_resumed_run_equals_uninterrupted_run() {
+    let base = common::temp_dir();
+    let reference = uninterrupted(base.path(), SCENARIO);
+    assert!(
+        reference[0].contains("positive_charge") && reference[0].contains("pressure_drop"),
+        "the case must be coupled and chargeable"
+    );
+    let mut sim = common::build(SCENARIO, base.path().to_path_buf());
+    let out = RunDir::create(&base.path().join("split")).unwrap();
+    let s = run(
+        &mut sim,
+        &out,
+        &RunOptions {
+            threads: 1,
+            max_steps: Some(11_111),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(s.steps, 11_111);
+    drop(sim);
+    // A crash during the next checkpoint write leaves a partial temporary file beside the last
+    // complete checkpoint; resuming must ignore it.
+    std::fs::write(out.file("checkpoint.bin.tmp"), b"partial write").unwrap();
+    let mut resumed =
+        triboflow::cli::resume_simulation(&out.0, None, &triboflow::Registry::builtin()).unwrap();
+    run(
+        &mut resumed,
+        &out,
+        &RunOptions {
+            threads: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        read_all(&out.0),
+        reference,
+        "resumed run differs from the uninterrupted one"
+    );
+}
+
+#[test]
+fn killed_process_resumes_to_the_same_result() {
+    let base = common::temp_dir();
+    // Long enough (~60k steps, a few seconds) that every kill lands in a running process.
+    let scenario = SCENARIO.replace("duration: 0.01", "duration: 0.05");
+    let reference = uninterrupted(base.path(), &scenario);
+    std::fs::write(base.path().join("resume.ron"), &scenario).unwrap();
+    let exe = env!("CARGO_BIN_EXE_triboflow");
+    let dir = base.path().join("killed");
+    // Kill the run at several moments (some fall inside a checkpoint write), resuming each time.
+    let mut child = Command::new(exe)
+        .args(["run", "resume.ron", "--quiet", "--out"])
+        .arg(&dir)
+        .current_dir(base.path())
+        .spawn()
+        .unwrap();
+    for k in 0..3 {
+        std::thread::sleep(std::time::Duration::from_millis(700 + 300 * k));
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before kill {k}"
+        );
+        child.kill().unwrap();
+        child.wait().unwrap();
+        if !dir.join("checkpoint.bin").exists() {
+            child = Command::new(exe)
+                .args(["run", "resume.ron", "--quiet", "--overwrite", "--out"])
+                .arg(&dir)
+                .current_dir(base.path())
+                .spawn()
+                .unwrap();
+        } else {
+            child = Command::new(exe)
+                .args(["resume", "--quiet"])
+                .arg(&dir)
+                .spawn()
+                .unwrap();
+        }
+    }
+    assert!(child.wait().unwrap().success());
+    assert_eq!(
+        read_all(&dir),
+        reference,
+        "killed and resumed run differs from the uninterrupted one"
+    );
+}
+
+#[test]
+fn corrupted_or_incompatible_checkpoints_are_refused() {
+    let base = common::temp_dir();
+    let mut sim = common::build(SCENARIO, base.path().to_path_buf());
+    let out = RunDir::create(&base.path().join("run")).unwrap();
+    run(
+        &mut sim,
+        &out,
+        &RunOptions {
+            max_steps: Some(500),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let path = out.file("checkpoint.bin");
+    let good = std::fs::read(&path).unwrap();
+    Checkpoint::read(&path).unwrap();
+    let mut flipped = good.clone();
+    flipped[good.len() / 2] ^= 0x40;
+    std::fs::write(&path, &flipped).unwrap();
+    let e = Checkpoint::read(&path).err().unwrap().to_string();
+    assert!(e.contains("corrupted"), "{e}");
+    std::fs::write(&path, &good[..good.len() / 3]).unwrap();
+    assert!(Checkpoint::read(&path).is_err());
+    // A different format version (byte 28: after the 8-byte length and 20-byte magic string).
+    let mut other = good[..good.len() - 8].to_vec();
+    other[28] = 99;
+    let sum = other.iter().fold(0xcbf29ce484222325u64, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x100000001b3)
+    });
+    other.extend_from_slice(&sum.to_le_bytes());
+    std::fs::write(&path, &other).unwrap();
+    let e = Checkpoint::read(&path).err().unwrap().to_string();
+    assert!(e.contains("format 99"), "{e}");
+    let e = triboflow::cli::resume_simulation(&out.0, None, &triboflow::Registry::builtin())
+        .err()
+        .unwrap();
+    assert!(format!("{e:#}").contains("format 99"));
+}

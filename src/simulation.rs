@@ -210,6 +210,7 @@ impl Simulation {
         world.insert_resource(column);
         world.insert_resource(Clock { dt, step: 0 });
         world.insert_resource(Gravity::default());
+        world.insert_resource(StiffnessFactor(factor));
         world.insert_resource(ContactEvents::default());
         world.insert_resource(ContactStats::default());
         world.insert_resource(NeighbourList::default());

@@ -14,7 +14,7 @@ use triboflow::systems::DVec3;
 use triboflow::systems::EPSILON_0;
 use triboflow::systems::charging::{ChargeLedger, CondenserCharging, surface_area};
 use triboflow::systems::electrostatics::{coulomb_pair_force, image_pair_force};
-use triboflow::systems::state::{ContactEvents, Particles, Partner};
+use triboflow::systems::state::{ContactEvents, ContactStats, Particles};
 
 const R: f64 = 5e-5;
 
@@ -125,9 +125,9 @@ fn record_impacts(sim: &mut Simulation, impacts: usize) -> Vec<(f64, Vec<f64>)> 
 /// - the closed form with the first impact's S holds within the spread of S_m between impacts
 ///   (the discrete-time peak of the overlap varies by ~(omega dt)^2; measured here, then used as
 ///   the tolerance: |q_n - closed_n| <= n (max|S_k - S_0|/S_0) (1 - r) |q_0 - q_eq| + round-off);
-/// - the limit is q_eq: the Aitken extrapolation of three consecutive impacts equals the SPEC's
-///   value to its three printed digits (5e-3 relative), and the computed q_eq formula to 1e-6
-///   (the S spread enters the extrapolation at second order).
+/// - the limit is q_eq: the Aitken extrapolation of the last three impacts equals the SPEC's
+///   value to its three printed digits (5e-3 relative), and the computed q_eq within the effect
+///   of the S spread on the extrapolation (~|q_n - q_eq| spread / (1 - r)).
 #[test]
 fn repeated_wall_impacts_follow_the_closed_form() {
     let model = CondenserCharging::default();
@@ -188,9 +188,12 @@ fn repeated_wall_impacts_follow_the_closed_form() {
             (aitken / spec_q_eq - 1.0).abs() < 5e-3,
             "{species}: extrapolated q_eq {aitken} vs SPEC {spec_q_eq}"
         );
+        // Aitken is exact for a constant ratio; a ratio varying by (1 - r) spread between impacts
+        // moves the estimate by about |c - q_eq| spread / (1 - r) (allowed twice that).
+        let aitken_tol = 2.0 * (c - q_eq).abs() * spread / (1.0 - ratio) + 1e-12 * q_eq.abs();
         assert!(
-            (aitken / q_eq - 1.0).abs() < 1e-6,
-            "{species}: extrapolated q_eq {aitken} vs {q_eq}"
+            (aitken - q_eq).abs() <= aitken_tol,
+            "{species}: extrapolated q_eq {aitken} vs {q_eq} (tol {aitken_tol})"
         );
         // Everything that left the particle went to ground.
         let ledger = *sim.world.resource::<ChargeLedger>();
@@ -225,16 +228,9 @@ fn unlike_pair_pressed_together_goes_to_the_equilibrium_of_its_dv() {
             false,
         );
         let mut sim = setup.build(dir.path());
-        let mut collisions = 0;
-        while collisions < 400 {
+        // Counted by the contact statistics: with incremental timing no contact ends are recorded.
+        while sim.world.resource::<ContactStats>().particle_collisions < 400 {
             sim.step();
-            collisions += sim
-                .world
-                .resource::<ContactEvents>()
-                .ended
-                .iter()
-                .filter(|e| matches!(e.partner, Partner::Particle(_)))
-                .count();
             let q = &sim.particles().charge;
             assert!(
                 (q[0] + q[1]).abs() < 1e-25,
@@ -263,8 +259,9 @@ fn unlike_pair_pressed_together_goes_to_the_equilibrium_of_its_dv() {
     }
 }
 
-/// A small chargeable bed: `n` particles of the two species (alternating) on a jittered lattice,
-/// falling under gravity into a conducting column, with random initial velocities.
+/// A small chargeable bed: `n` particles of the two species (alternating) on a square lattice
+/// with 5 um gaps and random velocities of up to 0.5 m/s per component (collisions from the
+/// first steps), falling under gravity in a conducting column.
 fn chargeable_bed(n: usize, extra_systems: &str) -> (tempfile::TempDir, Setup) {
     let mut rows = String::from(HEADER);
     let mut seed = 12345u64;
@@ -275,8 +272,8 @@ fn chargeable_bed(n: usize, extra_systems: &str) -> (tempfile::TempDir, Setup) {
         (seed >> 11) as f64 / (1u64 << 53) as f64
     };
     for k in 0..n {
-        let (col, row) = (k % 16, k / 16);
-        let x = [1.2e-4 + col as f64 * 2.4e-4, 1.2e-4 + row as f64 * 2.4e-4];
+        let (col, row) = (k % 36, k / 36);
+        let x = [1.0e-4 + col as f64 * 1.05e-4, 1.0e-4 + row as f64 * 1.05e-4];
         let v = [uniform() - 0.5, uniform() - 0.5];
         rows += &particle(
             k as u64 + 1,
@@ -318,7 +315,7 @@ fn total_charge_is_conserved_to_round_off() {
             let ledger = *sim.world.resource::<ChargeLedger>();
             let stats = *sim
                 .world
-                .resource::<triboflow::systems::state::ContactStats>();
+                .resource::<ContactStats>();
             let transfers = (stats.particle_collisions + stats.wall_collisions) as f64;
             let q_max = p.charge.iter().fold(0.0f64, |m, q| m.max(q.abs()));
             let total: f64 = p.charge.iter().sum::<f64>() + ledger.total();

@@ -9,9 +9,7 @@
 use std::path::Path;
 use triboflow::scenario::Scenario;
 use triboflow::systems::DVec3;
-use triboflow::systems::gas::solver::inverse_length;
 use triboflow::systems::gas::{GasField, GasParticleForces, di_felice_coefficient};
-use triboflow::systems::state::Particles;
 use triboflow::{Registry, Simulation};
 
 const R: f64 = 5e-5;
@@ -127,7 +125,10 @@ fn mean(v: &[f64]) -> f64 {
 
 fn empty_column(side_walls: &str, steps: u64) -> Simulation {
     let dir = temp_dir();
+    // The core wants at least one particle; without `porosity` and `di_felice_drag` (and without
+    // integration) the gas does not see it.
     let case = Case {
+        csv: csv_of(&[DVec3::new(2e-3, 1e-3, 0.0)]),
         systems: format!(
             r#"[(name: "gas", params: (cells: (10, 80, 1), inlet_velocity: 0.05, side_walls: {side_walls})), (name: "gravity")]"#
         ),
@@ -151,14 +152,15 @@ fn empty_column_keeps_p0_at_the_outlet_a_hydrostatic_head_and_uniform_flow() {
     let rho0 = P0 / C2;
     let top = f.row_pressure(g.n[1] - 1);
     // The outlet plane holds p0: the top row sits half a cell of gas head above it. Acoustic
-    // ringing of amplitude ~ rho c u (g h/c^2) ~ 1e-4 Pa bounds the difference.
+    // ringing of amplitude rho c dU, dU = v_g g h/c^2 = 2e-7 m/s the compressible velocity
+    // adjustment, i.e. 7e-5 Pa, bounds the difference: 1e-4 Pa.
     assert!(
         (top - P0 - rho0 * G * 0.5 * g.h[1]).abs() < 1e-3,
         "top row {top} Pa"
     );
     // Hydrostatic head rho g h = 0.376 Pa over the 32 mm column: the discrete balance is exact
     // up to g h/c^2 (4e-6); 1e-3 Pa (0.3 %) bounds the ringing as above.
-    let head = f.pressure_drop(G);
+    let head = f.pressure_drop();
     let expected = rho0 * G * 32e-3;
     assert!(
         (head - expected).abs() < 1e-3,
@@ -171,6 +173,10 @@ fn empty_column_keeps_p0_at_the_outlet_a_hydrostatic_head_and_uniform_flow() {
     assert!(worst < 5e-6, "u_y deviates from v_g by {worst} m/s");
     let ux = f.velocity[0].iter().map(|u| u.abs()).fold(0.0, f64::max);
     assert!(ux < 1e-9, "transverse velocity {ux} m/s");
+    eprintln!(
+        "empty column: top row - p0 - rho g h/2 = {:e} Pa, dp = {head} Pa (rho g h = {expected}), max |u_y - v_g| = {worst:e}, max |u_x| = {ux:e}",
+        top - P0 - rho0 * G * 0.5 * g.h[1]
+    );
     assert_eq!(
         sim.last("inlet_velocity"),
         None,
@@ -190,8 +196,18 @@ fn empty_column_with_no_slip_walls_carries_the_inlet_flux_in_every_row() {
             .map(|i| f.velocity[1][g.face(1, [i, j, 0])])
             .collect();
         let flux = mean(&row);
-        // The acoustic transient of the wall deceleration (a few 1e-6 m/s) bounds the flux error.
-        assert!((flux - 0.05).abs() < 5e-5, "row {j}: mean u_y {flux}");
+        if j == g.n[1] / 2 {
+            eprintln!(
+                "no-slip column: mid-row mean u_y - v_g = {:e} m/s, wall {} centre {}",
+                flux - 0.05,
+                row[0],
+                row[g.n[0] / 2]
+            );
+        }
+        // The wall cells decelerate by ~0.015 m/s over the viscous time dx^2/nu ~ 10 ms; the
+        // compressible lag of the rows is that change times (acoustic / viscous time, 0.1 ms / 10
+        // ms), ~1.5e-4 m/s, ringing: 2e-4 m/s (0.4 %) bounds it.
+        assert!((flux - 0.05).abs() < 2e-4, "row {j}: mean u_y {flux}");
         if j == g.n[1] / 2 {
             assert!(
                 row[0] < row[g.n[0] / 2],
@@ -274,8 +290,12 @@ fn packed_bed_below_minimum_fluidization_follows_the_di_felice_prediction() {
             f.porosity.iter().all(|e| (e - eps).abs() < 1e-12),
             "lattice porosity not uniform"
         );
-        let dp = f.pressure_drop(G);
+        let dp = f.pressure_drop();
         let expected = di_felice_bed_pressure_drop(eps, 8e-3, v_g);
+        eprintln!(
+            "packed bed v_g = {v_g}: dp = {dp} Pa, Di Felice {expected} Pa, ratio - 1 = {:e}",
+            dp / expected - 1.0
+        );
         // The discrete 1D steady state carries the same drag: the remaining differences are
         // the quadrature of the density variation (dp/p0 ~ 2e-4, squared) and the inlet density
         // of the mass flux; 1e-4 relative bounds them.
@@ -284,4 +304,113 @@ fn packed_bed_below_minimum_fluidization_follows_the_di_felice_prediction() {
             "v_g = {v_g}: dp = {dp} Pa, Di Felice {expected} Pa"
         );
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fluidized bed.
+
+/// A loose jittered lattice of `n` spheres in the lower part of a column `width` wide.
+fn loose_bed(n: usize, width: f64, seed: u64) -> Vec<DVec3> {
+    let pitch = 1.1 * 2.0 * R;
+    let per_row = ((width - 2.0 * R) / pitch).floor() as usize;
+    let mut rng = Lcg(seed);
+    (0..n)
+        .map(|k| {
+            let (i, j) = (k % per_row, k / per_row);
+            let jitter = 0.04 * R * (rng.next() - 0.5);
+            DVec3::new(
+                R + 0.05 * R + (i as f64 + 0.5 * (j % 2) as f64 * 0.9) * pitch + jitter,
+                R + 0.05 * R + j as f64 * pitch,
+                0.0,
+            )
+        })
+        .collect()
+}
+
+/// A small softened fluidized bed: `n` spheres in a 2 mm x 10 mm column (5 x 25 gas cells),
+/// Young's moduli x 1e-3 (dt = 1e-6 s, 0.28 of the Rayleigh step), restitution 0.9.
+fn small_bed(n: usize, v_g: f64, extra: &str) -> Case<'static> {
+    Case {
+        column: (2e-3, 10e-3, 1e-4),
+        csv: csv_of(&loose_bed(n, 2e-3, 7)),
+        walls: r#"[(side: Left, material: "steel"), (side: Right, material: "steel"), (side: Bottom, material: "steel")]"#,
+        time_step: 1e-6,
+        stiffness_factor: 1e-3,
+        systems: format!(
+            r#"[(name: "neighbour_grid"), (name: "hertz_mindlin", params: (restitution: Some(0.9))),
+                (name: "porosity"), (name: "di_felice_drag"),
+                (name: "gas", params: (cells: (5, 25, 1), inlet_velocity: {v_g:e}, substeps: 2{extra})),
+                (name: "gravity"), (name: "integration")]"#
+        ),
+        ..Default::default()
+    }
+}
+
+#[test]
+fn fluidized_bed_pressure_drop_equals_bed_weight_per_area() {
+    let dir = temp_dir();
+    let n = 300;
+    let mut sim = small_bed(n, 0.03, "").build(dir.path());
+    let (mut sum, mut count) = (0.0, 0);
+    let mut trace = Vec::new();
+    for step in 0..300_000u64 {
+        sim.step();
+        if step >= 100_000 && step % 100 == 0 {
+            sum += field(&sim).pressure_drop();
+            count += 1;
+        }
+        if step % 10_000 == 0 {
+            let p = sim.particles();
+            let top = p.position.iter().map(|x| x.y).fold(0.0, f64::max);
+            trace.push((step, field(&sim).pressure_drop(), top));
+        }
+    }
+    let weight = n as f64 * sphere_mass() * G / (2e-3 * 1e-4);
+    let head = P0 / C2 * G * 10e-3;
+    let dp = sum / count as f64;
+    eprintln!(
+        "fluidized bed: mean dp {dp} Pa, weight/area {weight} Pa + gas head {head} Pa; trace {trace:?}"
+    );
+    assert!((dp / (weight + head) - 1.0).abs() < 0.03);
+}
+
+#[test]
+#[ignore]
+fn probe_fluidized_balance() {
+    let dir = temp_dir();
+    let n = 300;
+    let v: f64 = std::env::var("VG").map_or(0.03, |s| s.parse().unwrap());
+    let extra = std::env::var("EXTRA").unwrap_or_default();
+    let mut sim = small_bed(n, v, &extra).build(dir.path());
+    let (mut sdp, mut sd, mut sp, mut count) = (0.0, 0.0, 0.0, 0);
+    for step in 0..150_000u64 {
+        sim.step();
+        if step >= 50_000 && step % 50 == 0 {
+            sdp += field(&sim).pressure_drop();
+            let f = sim.world.resource::<GasParticleForces>();
+            sd += f.drag.iter().map(|x| x.y).sum::<f64>();
+            sp += f.pressure.iter().map(|x| x.y).sum::<f64>();
+            count += 1;
+        }
+    }
+    let c = count as f64;
+    let weight = n as f64 * sphere_mass() * G;
+    let area = 2e-3 * 1e-4;
+    eprintln!(
+        "dp A = {:e} N, sum f_d = {:e}, sum f_p = {:e}, f_d + f_p = {:e}, weight = {weight:e}; dp = {} Pa vs W/A {}; mean porosity of the gas {}",
+        sdp / c * area,
+        sd / c,
+        sp / c,
+        (sd + sp) / c,
+        sdp / c,
+        weight / area,
+        mean(&field(&sim).porosity)
+    );
+    let stats = sim
+        .world
+        .resource::<triboflow::systems::state::ContactStats>();
+    eprintln!(
+        "contacts now: pp {} pw {}",
+        stats.particle_contacts, stats.wall_contacts
+    );
 }

@@ -203,7 +203,7 @@ impl SystemPlugin for GasParams {
         spawn_gas_cells(ctx.world);
         ctx.add_mirror_sync(sync_gas_components);
         ctx.add_observable("pressure_drop", |w| {
-            w.resource::<GasField>().pressure_drop(gravity_down(w))
+            w.resource::<GasField>().pressure_drop()
         });
         ctx.add_observable("pressure_drop_rows", |w| {
             w.resource::<GasField>().row_pressure_drop()
@@ -220,11 +220,6 @@ impl SystemPlugin for GasParams {
         ctx.add_observable("gas_mass", |w| w.resource::<GasField>().total_mass());
         Ok(())
     }
-}
-
-/// The downward gravity -g_y [m/s^2] (0 without the `gravity` system).
-fn gravity_down(w: &World) -> f64 {
-    w.get_resource::<Gravity>().map_or(0.0, |g| -g.0.y)
 }
 
 /// Weight of the particles per column cross-section, sum m_p |g| / (width depth) [Pa]: the

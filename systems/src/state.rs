@@ -93,6 +93,12 @@ impl Clock {
     }
 }
 
+/// Softened stiffness: the Young's moduli of the dynamics are the real ones times this factor
+/// f (scenario `stiffness_factor`; 1 = real). Models that must see the real material (charging:
+/// real contact areas) correct by it.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StiffnessFactor(pub f64);
+
 /// Uniform body acceleration g [m/s^2] applied by the integrator (the `gravity` system).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Gravity(pub DVec3);

@@ -11,6 +11,13 @@
 //! Faces of axis y: j = 0 is the inlet (prescribed mass flux), j = ny the outlet (free, pressure
 //! p0 in a ghost cell above). Faces of axes x and z: the first and last are walls (u = 0); an axis
 //! with a single cell (x with nx = 1, z in quasi-2D) carries no velocity at all.
+//!
+//! Every face of an active axis is a node of the particle stencils, boundary faces included: face
+//! f has the control volume V_f = V (interior) or V/2 (boundary, the half cell next to it), so that
+//! the tent weights of a particle onto the faces partition its volume among control volumes that
+//! tile the column. The face porosity eps_f = 1 - sum_p w_pf V_p / V_f is built with the same
+//! weights that interpolate the pressure gradient to the particles, which makes the pressure force
+//! on gas and particles add up exactly to -grad p over the column (see `solver`).
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -173,7 +180,8 @@ impl<const K: usize> Nodes<K> {
 pub struct PointWeights {
     /// Cell-centred weights per axis.
     pub cell: [AxisWeights; 3],
-    /// Weights onto the free faces along each axis (meaningful for active axes).
+    /// Weights onto the faces along each axis, boundary faces included (meaningful for active
+    /// axes).
     pub face: [AxisWeights; 3],
 }
 
@@ -234,6 +242,16 @@ impl GasGrid {
         c[0] + d[0] * (c[1] + d[1] * c[2])
     }
 
+    /// Control volume of face index `i` along axis a: V inside, V/2 on the boundary [m^3].
+    #[inline(always)]
+    pub fn face_volume(&self, a: usize, i: usize) -> f64 {
+        if i == 0 || i == self.n[a] {
+            0.5 * self.volume()
+        } else {
+            self.volume()
+        }
+    }
+
     /// Cell volume V = dx dy dz [m^3].
     pub fn volume(&self) -> f64 {
         self.h[0] * self.h[1] * self.h[2]
@@ -277,9 +295,9 @@ impl GasGrid {
             AxisWeights::tent(s[2] - 0.5, 0, n[2] - 1),
         ];
         let face = [
-            AxisWeights::tent(s[0], 1, n[0].saturating_sub(1)),
-            AxisWeights::tent(s[1], 1, n[1]),
-            AxisWeights::tent(s[2], 1, n[2].saturating_sub(1)),
+            AxisWeights::tent(s[0], 0, n[0]),
+            AxisWeights::tent(s[1], 0, n[1]),
+            AxisWeights::tent(s[2], 0, n[2]),
         ];
         PointWeights { cell, face }
     }
@@ -393,6 +411,9 @@ pub struct GasField {
     pub porosity: Vec<f64>,
     /// Porosity before the clamp [-] (diagnostics).
     pub raw_porosity: Vec<f64>,
+    /// Face porosity eps_f = 1 - sum_p w_pf V_p / V_f on the faces of axis a (clamped like the
+    /// cell porosity) [-]: the gas volume fraction of the face control volumes.
+    pub face_porosity: [Vec<f64>; 3],
     /// Gas mass per cell volume m = eps rho_g [kg/m^3]: the conserved variable.
     pub mass: Vec<f64>,
     /// Gas density rho_g = m / eps [kg/m^3].
@@ -425,6 +446,10 @@ pub struct GasField {
     pub dt: f64,
     pub every: u64,
     pub substeps: u64,
+    /// Gershgorin factor of the acoustic operator of the last gas step (see
+    /// `solver::wave_factor`) and the sub-steps it used.
+    pub wave_factor: f64,
+    pub substeps_used: u64,
     /// Acoustic sub-steps done.
     pub steps: u64,
     /// Simulated time of the gas [s].
@@ -442,11 +467,13 @@ impl GasField {
         let nc = grid.cells();
         let rho0 = gas.density(gas.outlet_pressure);
         let faces = |a: usize| vec![0.0; grid.faces(a)];
+        let ones = |a: usize| vec![1.0; grid.faces(a)];
         GasField {
             grid,
             gas,
             porosity: vec![1.0; nc],
             raw_porosity: vec![1.0; nc],
+            face_porosity: [ones(0), ones(1), ones(2)],
             mass: vec![rho0; nc],
             density: vec![rho0; nc],
             pressure: vec![gas.outlet_pressure; nc],
@@ -463,6 +490,8 @@ impl GasField {
             dt,
             every,
             substeps: substeps.max(1),
+            wave_factor: 1.0,
+            substeps_used: substeps.max(1),
             steps: 0,
             time: 0.0,
             courant: 0.0,
@@ -536,25 +565,25 @@ impl GasField {
         s / (g.n[0] * g.n[2]) as f64
     }
 
-    /// Mean pressure on the inlet plane y = 0 [Pa]: the first row plus the gas head of half a cell.
-    /// No drag acts on the gas below the first row's centre (the inlet face is prescribed and the
-    /// particles there load the first free face), so this is the pressure the whole bed holds up.
-    pub fn inlet_pressure(&self, gravity: f64) -> f64 {
+    /// Mean pressure on the inlet plane y = 0 [Pa]: p of the first row minus half a cell times the
+    /// pressure gradient of the inlet face, which the steady balance of the inlet half cell gives
+    /// (it carries the drag of the particles there and its gas weight).
+    pub fn inlet_pressure(&self) -> f64 {
         let g = &self.grid;
-        let mut rho = 0.0;
+        let mut s = 0.0;
         for k in 0..g.n[2] {
             for i in 0..g.n[0] {
-                rho += self.density[g.cell(i, 0, k)];
+                s += self.pressure[g.cell(i, 0, k)]
+                    - 0.5 * g.h[1] * self.pressure_gradient[1][g.face(1, [i, 0, k])];
             }
         }
-        rho /= (g.n[0] * g.n[2]) as f64;
-        self.row_pressure(0) + rho * gravity * 0.5 * g.h[1]
+        s / (g.n[0] * g.n[2]) as f64
     }
 
     /// Pressure drop over the column: mean pressure on the inlet plane minus the outlet pressure
-    /// p0 (the pressure of the outlet plane by the boundary condition) [Pa]; `gravity` = -g_y.
-    pub fn pressure_drop(&self, gravity: f64) -> f64 {
-        self.inlet_pressure(gravity) - self.gas.outlet_pressure
+    /// p0 (the pressure of the outlet plane by the boundary condition) [Pa].
+    pub fn pressure_drop(&self) -> f64 {
+        self.inlet_pressure() - self.gas.outlet_pressure
     }
 
     /// Mean pressure of the first cell row minus that of the last (the cell-row reading of the

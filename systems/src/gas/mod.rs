@@ -144,7 +144,16 @@ pub fn coupled_gas_step(
     if let Some((d, forces)) = drag.as_mut() {
         drag::drag_coefficients(field, p, forces, d.two_way);
     }
-    let n = field.substeps.max(1);
+    // Sub-steps: at least the configured ones, more where the porosity field raises the acoustic
+    // bound above that of a uniform gas (deterministic: a function of the state).
+    let r = solver::wave_factor(field).max(1.0);
+    let c = field.gas.sound_speed_squared().sqrt();
+    let needed =
+        field.dt * (c * r.sqrt() + params.max_gas_speed) * solver::inverse_length(&field.grid)
+            / params.cfl;
+    let n = field.substeps.max(needed.ceil() as u64).max(1);
+    field.wave_factor = r;
+    field.substeps_used = n;
     let dt = field.dt / n as f64;
     if n == 1 {
         advance(field, params.side_walls, g, v_in, dt);

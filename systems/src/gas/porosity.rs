@@ -10,6 +10,10 @@
 //! - `Hoomans` (quasi-2D only): the disc areas pi R^2 are spread instead, eps_2D = 1 - sum w A_p /
 //!   (dx dy), and eps = 1 - 2/sqrt(pi sqrt 3) (1 - eps_2D)^1.5.
 //!
+//! The same is done onto the velocity faces with the face weights (see `field`): the face
+//! porosity eps_f = 1 - sum_p w_pf V_p / V_f of the face control volumes, the gas volume fraction
+//! of the face momentum and mass fluxes.
+//!
 //! The gas sees max(eps, min_porosity): a cell may be over-filled by the smoothing near dense
 //! packings (and eps -> 0 makes the drag eps^(1-chi) and p = m c^2/eps blow up); the default floor
 //! 0.3 lies below every real packing of equal spheres in the quasi-2D convention (hexagonal
@@ -68,10 +72,18 @@ pub fn hoomans(eps_2d: f64) -> f64 {
     1.0 - 2.0 / (std::f64::consts::PI * 3f64.sqrt()).sqrt() * solid * solid.sqrt()
 }
 
-/// Solid volume (or, for `Hoomans`, disc area) deposited in every cell: per fixed particle chunk
-/// into its own buffer (in parallel), the buffers added in chunk order (deterministic on any
-/// thread count). Sums to the particles' total volume (area).
-pub fn deposit_solid(field: &GasField, p: &Particles, mapping: PorosityMapping) -> Vec<f64> {
+/// Solid deposited by the particles: per cell and per face of every active axis.
+pub struct SolidDeposit {
+    /// Solid volume (Hoomans: disc area) per cell [m^3] ([m^2]).
+    pub cells: Vec<f64>,
+    /// The same per face of axis a with the face weights.
+    pub faces: [Vec<f64>; 3],
+}
+
+/// Solid volume (or, for `Hoomans`, disc area) deposited in every cell and on every face: per
+/// fixed particle chunk into its own buffers (in parallel), the buffers added in chunk order
+/// (deterministic on any thread count). Each sums to the particles' total volume (area).
+pub fn deposit_solid(field: &GasField, p: &Particles, mapping: PorosityMapping) -> SolidDeposit {
     if field.grid.n[2] == 1 {
         deposit_solid_k::<4>(field, p, mapping)
     } else {
@@ -83,46 +95,77 @@ fn deposit_solid_k<const K: usize>(
     field: &GasField,
     p: &Particles,
     mapping: PorosityMapping,
-) -> Vec<f64> {
+) -> SolidDeposit {
     let grid = field.grid;
     let nc = grid.cells();
+    let active = [grid.active(0), grid.active(1), grid.active(2)];
+    let face_len = |a: usize| if active[a] { grid.faces(a) } else { 0 };
     let buffers = map_chunks(p.len(), |range| {
-        let mut solid = vec![0.0; nc];
+        let mut d = SolidDeposit {
+            cells: vec![0.0; nc],
+            faces: [0, 1, 2].map(|a| vec![0.0; face_len(a)]),
+        };
         for i in range {
             let r = p.radius[i];
             let amount = match mapping {
                 PorosityMapping::Volume => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
                 PorosityMapping::Hoomans => std::f64::consts::PI * r * r,
             };
-            let nodes: Nodes<K> = grid.cell_nodes(&grid.point_weights(p.position[i]));
-            nodes.deposit(&mut solid, amount);
+            let w = grid.point_weights(p.position[i]);
+            let nodes: Nodes<K> = grid.cell_nodes(&w);
+            nodes.deposit(&mut d.cells, amount);
+            for a in 0..3 {
+                if active[a] {
+                    let nodes: Nodes<K> = grid.face_nodes(a, &w);
+                    nodes.deposit(&mut d.faces[a], amount);
+                }
+            }
         }
-        solid
+        d
     });
-    let mut solid = vec![0.0; nc];
+    let mut total = SolidDeposit {
+        cells: vec![0.0; nc],
+        faces: [0, 1, 2].map(|a| vec![0.0; face_len(a)]),
+    };
     for b in &buffers {
-        for (acc, x) in solid.iter_mut().zip(b) {
+        for (acc, x) in total.cells.iter_mut().zip(&b.cells) {
             *acc += x;
         }
+        for a in 0..3 {
+            for (acc, x) in total.faces[a].iter_mut().zip(&b.faces[a]) {
+                *acc += x;
+            }
+        }
     }
-    solid
+    total
 }
 
-/// Sets `raw_porosity` and `porosity` of the field from the particles.
+/// Sets `raw_porosity`, `porosity` and `face_porosity` of the field from the particles.
 pub fn update_porosity(field: &mut GasField, p: &Particles, params: &PorosityParams) {
     let solid = deposit_solid(field, p, params.mapping);
     let grid = field.grid;
-    let measure = match params.mapping {
-        PorosityMapping::Volume => grid.volume(),
-        PorosityMapping::Hoomans => grid.h[0] * grid.h[1],
+    // Solid per unit measure: volume per volume, or (Hoomans) disc area per cell area.
+    let per_volume = |amount: f64, volume: f64| match params.mapping {
+        PorosityMapping::Volume => 1.0 - amount / volume,
+        PorosityMapping::Hoomans => hoomans(1.0 - amount / (volume / grid.h[2])),
     };
     for c in 0..grid.cells() {
-        let fraction = solid[c] / measure;
-        let eps = match params.mapping {
-            PorosityMapping::Volume => 1.0 - fraction,
-            PorosityMapping::Hoomans => hoomans(1.0 - fraction),
-        };
+        let eps = per_volume(solid.cells[c], grid.volume());
         field.raw_porosity[c] = eps;
         field.porosity[c] = eps.max(params.min_porosity);
+    }
+    for a in 0..3 {
+        if solid.faces[a].is_empty() {
+            continue;
+        }
+        let d = grid.face_dims(a);
+        for (f, (eps_f, amount)) in field.face_porosity[a]
+            .iter_mut()
+            .zip(&solid.faces[a])
+            .enumerate()
+        {
+            let along = [f % d[0], (f / d[0]) % d[1], f / (d[0] * d[1])][a];
+            *eps_f = per_volume(*amount, grid.face_volume(a, along)).max(params.min_porosity);
+        }
     }
 }

@@ -10,12 +10,20 @@
 //! simplified to eps mu_g lap u: the grad-eps and bulk terms are dropped; they matter little next
 //! to the drag in the bed and to the pressure term everywhere).
 //!
-//! Face values (face between cells L and R along axis a): porosity eps_f = min(eps_L, eps_R),
-//! density rho_f = (rho_L + rho_R)/2, gas mass m_f = eps_f rho_f, interstitial velocity u_f.
-//! The minimum (rather than the mean) porosity makes every coupling coefficient eps_f/eps_c <= 1,
-//! so the discrete wave operator is bounded exactly as in a uniform gas (Gershgorin) and the
-//! forward-backward step is stable for dt_f c sqrt(sum 1/h_a^2) <= 1 whatever the porosity field
-//! (with the mean, a dense cell next to gas cells raises the bound by up to 1.5 at eps = 0.3).
+//! Face values (face between cells L and R along axis a): porosity eps_f of the face control
+//! volume (from the particles, see `field` and `porosity`), density rho_f = (rho_L + rho_R)/2,
+//! gas mass m_f = eps_f rho_f V_f, interstitial velocity u_f. Solved faces: interior ones and the
+//! outlet; prescribed: walls (u = 0) and the inlet (u = v_g/eps_f), whose pressure gradient follows
+//! from the steady balance of their half cell (`update_pressure_gradient`). With eps_f built from
+//! the same weights that give the particles grad p, the pressure forces on gas and particles,
+//! sum_f eps_f V_f dp_f + sum_p V_p dp(x_p), add up exactly to sum_f V_f dp_f = -A dp over the
+//! column: the bed weight and the pressure drop balance without a discretisation remainder.
+//!
+//! Stability: the acoustic operator has the coefficients eps_f/eps_c; its Gershgorin bound
+//! relative to a uniform gas, `wave_factor`, is 1 in uniform regions and exceeds it where a face
+//! control volume holds less solid than an adjacent cell (bed surfaces, clusters); each gas step
+//! uses enough sub-steps that dt_sub (c sqrt(wave_factor) + max_gas_speed) sqrt(sum 1/h_a^2) <=
+//! cfl, so the forward-backward step stays within its limit whatever the particles do.
 //!
 //! One gas step of length dt_f (forward-backward):
 //!
@@ -28,7 +36,7 @@
 //!    gas gets the momentum source S_f = -(B u_new - B_v), whose sum over the faces is exactly minus
 //!    the sum of the particles' drag beta_p (u_new(x_p) - v_p);
 //! 3. continuity with the new velocity, mass flux per area eps_f rho_up u_f (rho upwind) on every
-//!    face, rho_g v_g (v_g the superficial inlet velocity, rho_g of the first cell) on the inlet;
+//!    solved face, rho_g v_g (v_g the superficial inlet velocity, rho_g of the first cell) on the inlet;
 //!    the mass that enters and leaves is booked, so inflow - outflow = change of mass to round-off;
 //! 4. equation of state p = (m/eps) c^2, c^2 = R T/M, and the face pressure gradients.
 //!
@@ -36,7 +44,8 @@
 //! ghost cell holding p = 2 p0 - p_top (p0 on the outlet plane) and zero-gradient velocity, side
 //! walls u_n = 0 and no-slip (ghost -u) or free-slip (ghost u) for the tangential velocity.
 //! The initial state (at the first gas step, from the porosity of that step) is the discrete
-//! hydrostatic balance of every face with p0 on the outlet plane and u_y = v_g/eps_f.
+//! hydrostatic balance of every face with p0 on the outlet plane and u_y = v_g/eps_f. The
+//! pressure on the inlet plane, p(row 0) - (h/2) dp/dy(inlet face), gives the pressure drop.
 //!
 //! When the porosity changes (particles move), the gas mass m of a cell is kept and its density
 //! and pressure follow: the displaced gas is pushed out by the pressure it builds.
@@ -211,14 +220,14 @@ pub fn period_from_cfl(grid: &super::field::GasGrid, params: &GasParams, dt_dem:
 }
 
 /// Sets the initial gas state from the current porosity: discrete hydrostatic balance of every
-/// y-face (p0 on the outlet plane), u_y = v_in/eps_f on the free faces, u_x = u_z = 0.
+/// y-face (p0 on the outlet plane), u_y = v_in/eps_f on the y-faces, u_x = u_z = 0.
 pub fn initialize(f: &mut GasField, g: DVec3, v_in: f64) {
     let grid = f.grid;
     let c2 = f.gas.sound_speed_squared();
     let p0 = f.gas.outlet_pressure;
     let (h, gy, ny) = (grid.h[1], g.y, grid.n[1]);
     // Face balance -eps_f (p_R - p_L)/h + eps_f (rho_L + rho_R)/2 g_y = 0 (eps_f drops out);
-    // outlet face -eps_L 2 (p0 - p_L)/h + eps_L rho_L g_y = 0.
+    // outlet face -eps_f 2 (p0 - p_L)/h + eps_f rho_L g_y = 0.
     let ratio = (1.0 / h - 0.5 * gy / c2) / (1.0 / h + 0.5 * gy / c2);
     for k in 0..grid.n[2] {
         for i in 0..grid.n[0] {
@@ -234,55 +243,106 @@ pub fn initialize(f: &mut GasField, g: DVec3, v_in: f64) {
     }
     for a in 0..3 {
         f.velocity[a].fill(0.0);
+        f.momentum_source[a].fill(0.0);
     }
-    for k in 0..grid.n[2] {
-        for j in 1..=ny {
-            for i in 0..grid.n[0] {
-                let lo = f.porosity[grid.cell(i, j - 1, k)];
-                let eps_f = if j == ny {
-                    lo
-                } else {
-                    lo.min(f.porosity[grid.cell(i, j, k)])
-                };
-                f.velocity[1][grid.face(1, [i, j, k])] = v_in / eps_f;
-            }
-        }
+    for (u, eps) in f.velocity[1].iter_mut().zip(&f.face_porosity[1]) {
+        *u = v_in / eps;
     }
     f.inlet_velocity = v_in;
-    update_pressure_gradient(f);
+    update_pressure_gradient(f, g);
+    for a in 0..3 {
+        f.mean_velocity[a].clone_from(&f.velocity[a]);
+        f.mean_pressure_gradient[a].clone_from(&f.pressure_gradient[a]);
+    }
     f.initialized = true;
 }
 
-/// Pressure gradient on the free faces from the current pressure (0 elsewhere) [Pa/m].
-pub fn update_pressure_gradient(f: &mut GasField) {
+/// Whether face index `i` along axis a has a prescribed velocity (walls, inlet) rather than a
+/// solved one (interior faces, the outlet).
+#[inline(always)]
+fn prescribed(grid: &super::field::GasGrid, a: usize, i: usize) -> bool {
+    i == 0 || (i == grid.n[a] && a != 1)
+}
+
+/// Pressure gradient on every face of the active axes [Pa/m]: from the pressures on the solved
+/// faces (the outlet against p0 half a cell away); on a prescribed face (wall, inlet) from the
+/// steady momentum balance of its half-cell control volume, eps_f dp/dx_a V_f = S_f + m_f g_a V_f,
+/// i.e. dp/dx_a = S_f/(eps_f V_f) + rho g_a (the gas there carries the drag of its particles).
+pub fn update_pressure_gradient(f: &mut GasField, g: DVec3) {
     let grid = f.grid;
     let p0 = f.gas.outlet_pressure;
     for a in 0..3 {
-        f.pressure_gradient[a].fill(0.0);
         if !grid.active(a) {
             continue;
         }
-        let (lo, hi) = grid.free_faces(a);
         let d = grid.face_dims(a);
         let inv_h = grid.inv_h[a];
-        let range = |b: usize| if b == a { lo..hi + 1 } else { 0..d[b] };
-        for k in range(2) {
-            for j in range(1) {
-                for i in range(0) {
+        let half_volume = 0.5 * grid.volume();
+        for k in 0..d[2] {
+            for j in 0..d[1] {
+                for i in 0..d[0] {
                     let c = [i, j, k];
-                    let mut cl = c;
-                    cl[a] -= 1;
-                    let l = grid.cell(cl[0], cl[1], cl[2]);
-                    let dp = if c[a] == grid.n[a] {
-                        2.0 * (p0 - f.pressure[l])
+                    let face = grid.face(a, c);
+                    let along = c[a];
+                    let gradient = if prescribed(&grid, a, along) {
+                        let mut cc = c;
+                        if along == grid.n[a] {
+                            cc[a] -= 1;
+                        }
+                        let rho = f.density[grid.cell(cc[0], cc[1], cc[2])];
+                        f.momentum_source[a][face] / (f.face_porosity[a][face] * half_volume)
+                            + rho * g[a]
                     } else {
-                        f.pressure[grid.cell(i, j, k)] - f.pressure[l]
+                        let mut cl = c;
+                        cl[a] -= 1;
+                        let l = grid.cell(cl[0], cl[1], cl[2]);
+                        let dp = if along == grid.n[a] {
+                            2.0 * (p0 - f.pressure[l])
+                        } else {
+                            f.pressure[grid.cell(i, j, k)] - f.pressure[l]
+                        };
+                        dp * inv_h
                     };
-                    f.pressure_gradient[a][grid.face(a, c)] = dp * inv_h;
+                    f.pressure_gradient[a][face] = gradient;
                 }
             }
         }
     }
+}
+
+/// Gershgorin bound of the discrete acoustic operator relative to that of a uniform gas,
+/// max over cells of sum_faces 2 eps_f/(h_a^2 d_f) / (eps_c 4 sum_a 1/h_a^2) (d_f = 1 inside,
+/// 1/2 for the outlet): the acoustic Courant limit shrinks by its square root where it exceeds 1
+/// (a dense cell whose face control volumes hold less solid than itself).
+pub fn wave_factor(f: &GasField) -> f64 {
+    let grid = f.grid;
+    let norm: f64 = 4.0
+        * (0..3)
+            .filter(|&a| grid.active(a))
+            .map(|a| grid.inv_h[a] * grid.inv_h[a])
+            .sum::<f64>();
+    let mut worst: f64 = 0.0;
+    for c in 0..grid.cells() {
+        let ijk = grid.coords(c);
+        let mut sum = 0.0;
+        for a in 0..3 {
+            if !grid.active(a) {
+                continue;
+            }
+            let h2 = grid.inv_h[a] * grid.inv_h[a];
+            let mut hi = ijk;
+            hi[a] += 1;
+            for (face_c, along) in [(ijk, ijk[a]), (hi, hi[a])] {
+                if prescribed(&grid, a, along) {
+                    continue;
+                }
+                let weight = if along == grid.n[a] { 2.0 } else { 1.0 };
+                sum += 2.0 * weight * f.face_porosity[a][grid.face(a, face_c)] * h2;
+            }
+        }
+        worst = worst.max(sum / (f.porosity[c] * norm));
+    }
+    worst
 }
 
 /// One acoustic step of length `dt` with superficial inlet velocity `v_in` and gravity `g` (see
@@ -309,10 +369,11 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
         f.pressure[c] = f.density[c] * c2;
     }
 
-    // Inlet faces carry the interstitial inlet velocity (a neighbour value of the first free face).
+    // Inlet faces carry the interstitial inlet velocity v_g / eps_f.
     for k in 0..n[2] {
         for i in 0..n[0] {
-            f.velocity[1][grid.face(1, [i, 0, k])] = v_in / f.porosity[grid.cell(i, 0, k)];
+            let face = grid.face(1, [i, 0, k]);
+            f.velocity[1][face] = v_in / f.face_porosity[1][face];
         }
     }
 
@@ -322,54 +383,53 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
         if !grid.active(b) {
             continue;
         }
-        let stride = [
-            1,
-            grid.face_dims(b)[0],
-            grid.face_dims(b)[0] * grid.face_dims(b)[1],
-        ][b];
+        let d = grid.face_dims(b);
+        let stride = [1, d[0], d[0] * d[1]][b];
         for c in 0..nc {
             let fc = grid.face(b, grid.coords(c));
             centre[b][c] = 0.5 * (f.velocity[b][fc] + f.velocity[b][fc + stride]);
         }
     }
 
-    // 1 + 2: momentum predictor with the old pressure, then the implicit drag.
+    // 1 + 2: momentum predictor with the old pressure, then the implicit drag, on the solved faces;
+    // the drag source of the prescribed faces.
     let mut umax: f64 = 0.0;
     for a in 0..3 {
-        f.momentum_source[a].fill(0.0);
         if !grid.active(a) {
             continue;
         }
         let d = grid.face_dims(a);
         let stride = [1, d[0], d[0] * d[1]];
-        let (lo, hi) = grid.free_faces(a);
-        let range = |b: usize| if b == a { lo..hi + 1 } else { 0..n[b] };
         let mut new_u = f.velocity[a].clone();
-        let (ua, beta, bv) = (
+        let (ua, beta, bv, eps) = (
             &f.velocity[a],
             &f.drag_coefficient[a],
             &f.drag_particle_momentum[a],
+            &f.face_porosity[a],
         );
-        for k in range(2) {
-            for j in range(1) {
-                for i in range(0) {
+        let source = &mut f.momentum_source[a];
+        for k in 0..d[2] {
+            for j in 0..d[1] {
+                for i in 0..d[0] {
                     let c = [i, j, k];
                     let face = grid.face(a, c);
+                    if prescribed(&grid, a, c[a]) {
+                        source[face] = -(beta[face] * ua[face] - bv[face]);
+                        continue;
+                    }
                     let mut cl = c;
                     cl[a] -= 1;
                     let l = grid.cell(cl[0], cl[1], cl[2]);
                     let top = c[a] == n[a];
                     let r = if top { l } else { grid.cell(i, j, k) };
-                    let (eps_f, rho_f, dp) = if top {
-                        (f.porosity[l], f.density[l], 2.0 * (p0 - f.pressure[l]))
+                    let (rho_f, dp) = if top {
+                        (f.density[l], 2.0 * (p0 - f.pressure[l]))
                     } else {
                         (
-                            f.porosity[l].min(f.porosity[r]),
                             0.5 * (f.density[l] + f.density[r]),
                             f.pressure[r] - f.pressure[l],
                         )
                     };
-                    let m_f = eps_f * rho_f;
                     let u = ua[face];
                     let u_lo = ua[face - stride[a]];
                     let u_hi = if top { u } else { ua[face + stride[a]] };
@@ -400,12 +460,13 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
                         let ub = 0.5 * (centre[b][l] + centre[b][r]);
                         conv += ub * if ub > 0.0 { u - u_m } else { u_p - u } * inv_hb;
                     }
+                    // eps cancels in -eps grad p / (eps rho) and eps mu lap u / (eps rho).
                     let accel = -dp * inv_h / rho_f + g[a] + mu * lap / rho_f - conv;
                     let u_star = u + dt * accel;
-                    // The outlet face's control volume is the upper half of the top cell.
-                    let inertia = if top { 0.5 * m_f * vol } else { m_f * vol };
+                    // Gas mass of the face control volume (the outlet's is the upper half cell).
+                    let inertia = eps[face] * rho_f * if top { 0.5 * vol } else { vol };
                     let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
-                    f.momentum_source[a][face] = -(beta[face] * u_new - bv[face]);
+                    source[face] = -(beta[face] * u_new - bv[face]);
                     new_u[face] = u_new;
                     umax = umax.max(u_new.abs());
                 }
@@ -435,7 +496,9 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
             for j in range(1) {
                 for i in range(0) {
                     let c = [i, j, k];
-                    let u = f.velocity[a][grid.face(a, c)];
+                    let face = grid.face(a, c);
+                    let u = f.velocity[a][face];
+                    let eps = f.face_porosity[a][face];
                     if c[a] == 0 {
                         let r = grid.cell(i, j, k);
                         let g_in = f.density[r] * v_in;
@@ -448,14 +511,14 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
                     let l = grid.cell(cl[0], cl[1], cl[2]);
                     if c[a] == n[a] {
                         let rho_up = if u >= 0.0 { f.density[l] } else { rho0 };
-                        let g_out = f.porosity[l] * rho_up * u;
+                        let g_out = eps * rho_up * u;
                         outflow += g_out;
                         dm[l] -= g_out * inv_h;
                         continue;
                     }
                     let r = grid.cell(i, j, k);
                     let rho_up = if u >= 0.0 { f.density[l] } else { f.density[r] };
-                    let flux = f.porosity[l].min(f.porosity[r]) * rho_up * u * inv_h;
+                    let flux = eps * rho_up * u * inv_h;
                     dm[l] -= flux;
                     dm[r] += flux;
                 }
@@ -472,7 +535,7 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
         f.density[c] = f.mass[c] / f.porosity[c];
         f.pressure[c] = f.density[c] * c2;
     }
-    update_pressure_gradient(f);
+    update_pressure_gradient(f, g);
     f.inlet_velocity = v_in;
     f.courant = dt * (c2.sqrt() + umax) * inverse_length(&grid);
     f.steps += 1;

@@ -45,10 +45,9 @@ fn stencil_weights_sum_to_one_everywhere_including_walls() {
         for a in [0, 1] {
             let f = g.face_stencil(a, x).entries();
             assert!((f.iter().map(|e| e.1).sum::<f64>() - 1.0).abs() < 1e-14);
-            let (lo, hi) = g.free_faces(a);
             for &(index, _) in &f {
                 let along = if a == 0 { index % 11 } else { index / 10 };
-                assert!(along >= lo && along <= hi, "weight on a wall or inlet face");
+                assert!(along <= g.n[a], "weight outside the faces");
             }
         }
     }
@@ -71,13 +70,12 @@ fn porosity_deposit_is_conservative() {
         p.push(i, 0, &sp, 5e-5, x);
     }
     let solid = deposit_solid(&field, &p, PorosityMapping::Volume);
-    let total: f64 = solid.iter().sum();
     let expected = 500.0 * 4.0 / 3.0 * std::f64::consts::PI * 5e-5f64.powi(3);
-    // Sum of 500 products of weights summing to 1: a few ulps per particle.
-    assert!(
-        (total - expected).abs() < 1e-12 * expected,
-        "{total} vs {expected}"
-    );
+    // Sums of 500 products of weights summing to 1: a few ulps per particle.
+    for (name, v) in [("cells", &solid.cells), ("x faces", &solid.faces[0]), ("y faces", &solid.faces[1])] {
+        let total: f64 = v.iter().sum();
+        assert!((total - expected).abs() < 1e-12 * expected, "{name}: {total} vs {expected}");
+    }
 }
 
 #[test]
@@ -154,7 +152,7 @@ fn hydrostatic_initial_state_is_discretely_steady() {
         .fold(0.0f64, |m, u| m.max(u.abs()));
     // Round-off of p ~ 1e5 Pa (1e-11 Pa) drives at most ~1e-11 m/s per step.
     assert!(umax < 1e-8, "spurious velocity {umax}");
-    let head = f.pressure_drop(9.81);
+    let head = f.pressure_drop();
     let rho = f.gas.density(f.gas.outlet_pressure);
     assert!(
         (head - rho * 9.81 * 32e-3).abs() < 1e-3 * rho * 9.81 * 32e-3,

@@ -19,13 +19,17 @@ use triboflow::systems::electrostatics::CoulombState;
 use triboflow::{Registry, Simulation};
 
 fn load(name: &str) -> Option<Simulation> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/bench").join(name);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios/bench")
+        .join(name);
     let loaded = Scenario::load(&path, &Registry::builtin()).ok()?;
     Simulation::new(&loaded).ok()
 }
 
 fn electrostatics(c: &mut Criterion) {
-    let (Some(mut coulomb), Some(mut contacts)) = (load("contacts_coulomb.ron"), load("contacts.ron")) else {
+    let (Some(mut coulomb), Some(mut contacts)) =
+        (load("contacts_coulomb.ron"), load("contacts.ron"))
+    else {
         eprintln!("../shared/bench/bed.csv not found: skipping the electrostatics benchmarks");
         return;
     };
@@ -33,7 +37,10 @@ fn electrostatics(c: &mut Criterion) {
     let mut group = c.benchmark_group("electrostatics");
     group.throughput(Throughput::Elements(n));
     for threads in [1, 2] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         let particles = coulomb.particles().clone();
         let mut state = coulomb.world.resource::<CoulombState>().clone();
         group.bench_function(format!("coulomb_update/{threads}_threads"), |b| {

@@ -1,10 +1,10 @@
 //! The command line: `triboflow run | check | resume | systems | report`.
 
+use crate as triboflow;
 use crate::registry::Registry;
 use crate::run::{RunDir, RunOptions, run, summary_text};
 use crate::scenario::{LoadedScenario, Scenario};
 use crate::simulation::Simulation;
-use crate as triboflow;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use std::io::IsTerminal;
@@ -225,9 +225,16 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             });
             let n = sim.particles().len() as f64;
             let rate = steps as f64 * n / seconds;
-            println!("bench={} threads={threads} particle_steps_per_s={rate:.4e}", loaded.scenario.name);
-            let list = sim.world.resource::<triboflow::systems::neighbour::NeighbourList>();
-            let stats = sim.world.resource::<triboflow::systems::state::ContactStats>();
+            println!(
+                "bench={} threads={threads} particle_steps_per_s={rate:.4e}",
+                loaded.scenario.name
+            );
+            let list = sim
+                .world
+                .resource::<triboflow::systems::neighbour::NeighbourList>();
+            let stats = sim
+                .world
+                .resource::<triboflow::systems::state::ContactStats>();
             eprintln!(
                 "  listed pairs per particle {:.2}, touching {:.2}, list builds {}",
                 list.partner.len() as f64 / n,

@@ -313,9 +313,7 @@ fn total_charge_is_conserved_to_round_off() {
         if step % 1000 == 0 {
             let p = sim.particles();
             let ledger = *sim.world.resource::<ChargeLedger>();
-            let stats = *sim
-                .world
-                .resource::<ContactStats>();
+            let stats = *sim.world.resource::<ContactStats>();
             let transfers = (stats.particle_collisions + stats.wall_collisions) as f64;
             let q_max = p.charge.iter().fold(0.0f64, |m, q| m.max(q.abs()));
             let total: f64 = p.charge.iter().sum::<f64>() + ledger.total();

@@ -383,10 +383,27 @@ fn probe_fluidized_balance() {
     let extra = std::env::var("EXTRA").unwrap_or_default();
     let mut sim = small_bed(n, v, &extra).build(dir.path());
     let (mut sdp, mut sd, mut sp, mut count) = (0.0, 0.0, 0.0, 0);
+    let (mut t1, mut tall, mut t0, mut mg, mut src) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for step in 0..150_000u64 {
         sim.step();
         if step >= 50_000 && step % 50 == 0 {
             sdp += field(&sim).pressure_drop();
+            {
+                let f = field(&sim);
+                let g = f.grid;
+                let d = g.face_dims(1);
+                for k in 0..g.faces(1) {
+                    let j = (k / d[0]) % d[1];
+                    let vf = g.face_volume(1, j);
+                    t1 -= f.face_porosity[1][k] * vf * f.mean_pressure_gradient[1][k];
+                    tall -= vf * f.mean_pressure_gradient[1][k];
+                    if j == 0 {
+                        t0 -= f.face_porosity[1][k] * vf * f.mean_pressure_gradient[1][k];
+                    }
+                }
+                mg += f.total_mass() * G;
+                src -= f.momentum_source[1].iter().sum::<f64>();
+            }
             let f = sim.world.resource::<GasParticleForces>();
             sd += f.drag.iter().map(|x| x.y).sum::<f64>();
             sp += f.pressure.iter().map(|x| x.y).sum::<f64>();
@@ -405,6 +422,60 @@ fn probe_fluidized_balance() {
         sdp / c,
         weight / area,
         mean(&field(&sim).porosity)
+    );
+    {
+        let f = field(&sim);
+        let g = f.grid;
+        let d = g.face_dims(1);
+        let (mut a, mut b, mut clamped, mut minf) = (0.0, 0.0, 0, 1.0f64);
+        for k in 0..g.faces(1) {
+            let j = (k / d[0]) % d[1];
+            let vf = g.face_volume(1, j);
+            a += vf * f.mean_pressure_gradient[1][k];
+            b += (1.0 - f.face_porosity[1][k]) * vf * f.mean_pressure_gradient[1][k];
+            if f.face_porosity[1][k] <= 0.3 {
+                clamped += 1;
+            }
+            minf = minf.min(f.face_porosity[1][k]);
+        }
+        let fp: f64 = sim
+            .world
+            .resource::<GasParticleForces>()
+            .pressure
+            .iter()
+            .map(|x| x.y)
+            .sum();
+        let minc = f.raw_porosity.iter().cloned().fold(1.0, f64::min);
+        eprintln!(
+            "sum V_f dp = {a:e} (dp A = {:e} from the rows), sum (1-eps_f) V_f dp = {b:e}, -sum f_p = {:e}, clamped faces {clamped}, min face eps {minf}, min raw cell eps {minc}, wave factor {} substeps {}",
+            -f.pressure_drop() * 2e-3 * 1e-4,
+            -fp,
+            f.wave_factor,
+            f.substeps_used
+        );
+    }
+    {
+        let b = triboflow::systems::gas::solver::DEBUG_BUDGET
+            .lock()
+            .unwrap();
+        let n = b[6] / 125.0; // faces of axis y per substep
+        eprintln!(
+            "solver budget (per substep average): d/dt {:e}, pressure {:e}, gravity {:e}, viscous {:e}, convection {:e}, source {:e}",
+            b[0] / n,
+            b[1] / n,
+            b[2] / n,
+            b[3] / n,
+            b[4] / n,
+            b[5] / n
+        );
+    }
+    eprintln!(
+        "time averages: -sum eps_f V_f dp = {:e} (inlet faces {:e}), -sum V_f dp = {:e}, gas weight {:e}, -sum S = {:e}",
+        t1 / c,
+        t0 / c,
+        tall / c,
+        mg / c,
+        src / c
     );
     let stats = sim
         .world

@@ -72,7 +72,7 @@ impl SystemPlugin for CondenserCharging {
         ParamDoc {
             name: "area_scale",
             unit: "-",
-            doc: "factor on contact areas; with stiffness_factor f use f^0.4 (real-modulus impact areas)",
+            doc: "extra factor on contact areas (the softened-stiffness correction f^0.4 is applied by itself)",
         },
     ];
     const REQUIRES: &'static [&'static str] = &["hertz_mindlin"];
@@ -86,7 +86,15 @@ impl SystemPlugin for CondenserCharging {
             );
         }
         self.enable_events(&mut ctx.world.resource_mut::<ContactEvents>());
-        ctx.world.insert_resource(self.clone());
+        // Softened stiffness f: impact contact areas scale as E*^(-2/5), so the real-modulus
+        // areas are the softened ones times f^(2/5).
+        let f = ctx
+            .world
+            .resource::<triboflow_systems::state::StiffnessFactor>()
+            .0;
+        let mut params = self.clone();
+        params.area_scale *= f.powf(0.4);
+        ctx.world.insert_resource(params);
         ctx.world.insert_resource(ChargeLedger::default());
         ctx.persist::<ChargeLedger>("charge_ledger");
         ctx.add_system(condenser_charging);
@@ -246,6 +254,8 @@ impl SystemPlugin for InitialCharge {
 pub struct MultiRateRow {
     /// Update period k of the Coulomb and image forces [DEM steps].
     pub every: u64,
+    /// For the noise-floor runs (k = 1): the particle displaced by 1e-12 m at the start.
+    pub perturbed: Option<usize>,
     /// Relative RMS error of the applied (stale) electrostatic force over all particles,
     /// sqrt(sum |F_stale - F|^2 / sum |F|^2), averaged over the steps of the window.
     pub force_error_mean: f64,
@@ -267,9 +277,9 @@ pub struct MultiRateRow {
 ///    Coulomb + image force with the one a period-k run would apply (the force of the last step
 ///    that is a multiple of k), for each k of `periods`;
 /// 3. effect on observables: from the saved state, `steps` steps with every: k for each k (and
-///    k = 1), averaging the granular temperature and bed height every 100 steps; plus a k = 1 run
-///    with one particle displaced by 1e-12 m, whose differences from the k = 1 run are the
-///    chaotic noise floor of the comparison (returned as the row with `every: 0`).
+///    k = 1), averaging the granular temperature and bed height every 100 steps; plus three k = 1
+///    runs with one particle (0, 1, 2) displaced by 1e-12 m, whose differences from the k = 1 run
+///    are the chaotic noise floor of the comparison (rows with `perturbed` set).
 pub fn multi_rate_study(
     loaded: &crate::scenario::LoadedScenario,
     prepare: impl Fn(&mut crate::Simulation),
@@ -321,7 +331,7 @@ pub fn multi_rate_study(
             errors[k].1 = errors[k].1.max(e);
         }
     }
-    let run = |every: u64, displace: bool| -> Result<(f64, f64, f64)> {
+    let run = |every: u64, displace: Option<usize>| -> Result<(f64, f64, f64)> {
         let mut sim = crate::Simulation::resume(loaded, &saved)?;
         if let Some(mut c) = sim.world.get_resource_mut::<CoulombState>() {
             c.every = every;
@@ -329,8 +339,8 @@ pub fn multi_rate_study(
         if let Some(mut c) = sim.world.get_resource_mut::<ImageState>() {
             c.every = every;
         }
-        if displace {
-            sim.world.resource_mut::<Particles>().position[0].x += 1e-12;
+        if let Some(i) = displace {
+            sim.world.resource_mut::<Particles>().position[i].x += 1e-12;
         }
         let dimension = sim.world.resource::<Column>().dimension;
         let (mut tg, mut h, mut samples) = (0.0, 0.0, 0.0);
@@ -349,9 +359,10 @@ pub fn multi_rate_study(
         ))
     };
     let mut rows = Vec::new();
-    let mut push = |every: u64, err: (f64, f64), obs: (f64, f64, f64)| {
+    let mut push = |every: u64, perturbed: Option<usize>, err: (f64, f64), obs: (f64, f64, f64)| {
         rows.push(MultiRateRow {
             every,
+            perturbed,
             force_error_mean: err.0,
             force_error_max: err.1,
             granular_temperature: obs.0,
@@ -359,32 +370,36 @@ pub fn multi_rate_study(
             positive_charge: obs.2,
         })
     };
-    push(1, (0.0, 0.0), run(1, false)?);
-    push(0, (0.0, 0.0), run(1, true)?);
+    push(1, None, (0.0, 0.0), run(1, None)?);
+    for i in 0..3.min(n) {
+        push(1, Some(i), (0.0, 0.0), run(1, Some(i))?);
+    }
     for (k, &every) in periods.iter().enumerate() {
         if every > 1 {
-            push(every, errors[k], run(every, false)?);
+            push(every, None, errors[k], run(every, None)?);
         }
     }
     Ok(rows)
 }
 
-/// The study as a Markdown table: force errors, and the observables relative to k = 1 next to
-/// the noise floor (row "k = 1, x0 + 1e-12 m").
+/// The study as a Markdown table: force errors, and the observables of every run relative to the
+/// k = 1 run (absolute values on that row); the perturbed k = 1 rows are the noise floor.
 pub fn multi_rate_table(rows: &[MultiRateRow]) -> String {
-    let base = rows.iter().find(|r| r.every == 1).expect("k = 1 row");
+    let base = rows
+        .iter()
+        .find(|r| r.every == 1 && r.perturbed.is_none())
+        .expect("k = 1 row");
     let rel = |a: f64, b: f64| if b != 0.0 { (a - b) / b } else { 0.0 };
     let mut out = String::from(
         "| k | force error (mean RMS) | force error (max) | granular temperature | bed height | positive charge |\n\
          |---|---|---|---|---|---|\n",
     );
     for r in rows {
-        let label = if r.every == 0 {
-            "1, x0 + 1e-12 m".to_string()
-        } else {
-            r.every.to_string()
+        let label = match r.perturbed {
+            Some(i) => format!("1, x_{i} + 1e-12 m (noise floor)"),
+            None => r.every.to_string(),
         };
-        let (tg, h, q) = if r.every == 1 {
+        let (tg, h, q) = if std::ptr::eq(r, base) {
             (
                 format!("{:.4e} m^2/s^2", r.granular_temperature),
                 format!("{:.4e} m", r.bed_height),

@@ -72,10 +72,10 @@ pub struct CondenserCharging {
     pub sigma_max: f64,
     /// Charge relaxation time tau [s]; `None` = no relaxation.
     pub relaxation_time: Option<f64>,
-    /// Factor [-] on every contact area before the transfer (default 1). With a softened
-    /// stiffness (scenario `stiffness_factor` f < 1) the contacts are larger than those of the
-    /// real material; `area_scale: f^0.4` restores the real-modulus areas of impacts, since the
-    /// peak Hertz contact area of an impact at a given speed scales as E*^(-2/5).
+    /// Extra factor [-] on every contact area before the transfer (default 1). With a softened
+    /// stiffness (scenario `stiffness_factor` f < 1) the `condenser_charging` system multiplies it
+    /// by f^(2/5) by itself, which restores the real-modulus areas of impacts (the peak Hertz
+    /// contact area of an impact at a given speed scales as E*^(-2/5)).
     pub area_scale: f64,
 }
 

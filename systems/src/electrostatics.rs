@@ -414,6 +414,11 @@ fn coulomb_forces(
     scratch.windows.resize(chunks, Vec::new());
     let rc2 = list.cutoff * list.cutoff;
     let record = &scratch.record;
+    // Quasi-2D (all z equal, so every dz = 0 exactly): the vector kernels skip the z terms,
+    // which leaves every result bit-identical (fma(0, 0, t) = t; s * 0 adds +-0).
+    let planar = record
+        .first()
+        .is_none_or(|r0| record.iter().all(|r| r.0[2] == r0.0[2]));
     scratch
         .windows
         .par_iter_mut()
@@ -425,7 +430,7 @@ fn coulomb_forces(
             window.resize(list.window_end[c] as usize - start, Quad::default());
             for a in start..end {
                 let row = &list.partner[list.row_start[a] as usize..list.row_start[a + 1] as usize];
-                kernel.run(record, row, a, start, rc2, window);
+                kernel.run(record, row, a, start, rc2, planar, window);
             }
         });
     // Sum the windows slot by slot in chunk order and scatter to particle order.
@@ -505,7 +510,9 @@ impl RowKernel {
         }
     }
 
+    /// Runs row `a`; `planar`: every record has the same z (the vector kernels may skip z).
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn run(
         self,
         record: &[Quad],
@@ -513,8 +520,10 @@ impl RowKernel {
         a: usize,
         base: usize,
         rc2: f64,
+        planar: bool,
         window: &mut [Quad],
     ) {
+        let _ = planar;
         match self {
             RowKernel::Portable4 => row_forces::<4>(record, row, a, base, rc2, window),
             RowKernel::Portable8 => row_forces::<8>(record, row, a, base, rc2, window),
@@ -523,7 +532,13 @@ impl RowKernel {
             #[cfg(target_arch = "x86_64")]
             RowKernel::Avx2 => unsafe { avx2::row_forces(record, row, a, base, rc2, window) },
             #[cfg(target_arch = "x86_64")]
-            RowKernel::Avx512 => unsafe { avx512::row_forces(record, row, a, base, rc2, window) },
+            RowKernel::Avx512 if planar => unsafe {
+                avx512::row_forces::<true>(record, row, a, base, rc2, window)
+            },
+            #[cfg(target_arch = "x86_64")]
+            RowKernel::Avx512 => unsafe {
+                avx512::row_forces::<false>(record, row, a, base, rc2, window)
+            },
         }
     }
 }
@@ -734,13 +749,21 @@ mod avx512 {
         y
     }
 
-    /// [`super::row_forces`]`::<8>` on 8-wide vectors.
+    /// The 128-bit lane `L` of `v`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn lane<const L: i32>(v: __m512d) -> __m128d {
+        _mm_castps_pd(_mm512_extractf32x4_ps::<L>(_mm512_castpd_ps(v)))
+    }
+
+    /// [`super::row_forces`]`::<8>` on 8-wide vectors. `PLANAR`: all records have the same z,
+    /// so the z terms (all exactly zero) are skipped, with identical results.
     ///
     /// # Safety
     /// The CPU must have AVX-512F; every slot of `row` must index `record`, and `slot - base`
     /// (also for `a`) must index `window`.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn row_forces(
+    pub(super) unsafe fn row_forces<const PLANAR: bool>(
         record: &[Quad],
         row: &[u32],
         a: usize,
@@ -768,7 +791,7 @@ mod avx512 {
         for k in (0..row.len()).step_by(8) {
             let b = group_slots::<8>(row, k, a);
             // SAFETY (whole block): the slots index `record` and the window (caller's contract);
-            // `Quad` is 32-byte aligned, as the aligned 256-bit loads and stores need.
+            // `Quad` is 32-byte aligned, as the aligned loads and stores need.
             unsafe {
                 let load = |l: usize| _mm256_load_pd(rec.add(4 * b[l]));
                 let pair = |lo: usize, hi: usize| {
@@ -780,43 +803,62 @@ mod avx512 {
                 let t2 = _mm512_unpacklo_pd(m2, m3); // x2 x3 z2 z3 | x6 x7 z6 z7
                 let t3 = _mm512_unpackhi_pd(m2, m3); // y2 y3 q2 q3 | y6 y7 q6 q7
                 let dx = _mm512_sub_pd(_mm512_permutex2var_pd(t0, pick_lo, t2), xa);
-                let dz = _mm512_sub_pd(_mm512_permutex2var_pd(t0, pick_hi, t2), za);
                 let dy = _mm512_sub_pd(_mm512_permutex2var_pd(t1, pick_lo, t3), ya);
                 let q = _mm512_permutex2var_pd(t1, pick_hi, t3);
-                let d2 = _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
+                let (dz, d2) = if PLANAR {
+                    (zero, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)))
+                } else {
+                    let dz = _mm512_sub_pd(_mm512_permutex2var_pd(t0, pick_hi, t2), za);
+                    let d2 =
+                        _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
+                    (dz, d2)
+                };
                 let y = inv_sqrt(d2);
                 let s = _mm512_mul_pd(_mm512_mul_pd(qa, q), _mm512_mul_pd(_mm512_mul_pd(y, y), y));
                 let inside = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d2, rc2)
                     & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d2, zero);
                 let s = _mm512_maskz_mov_pd(inside, s);
-                let (fx, fy, fz) = (
-                    _mm512_mul_pd(s, dx),
-                    _mm512_mul_pd(s, dy),
-                    _mm512_mul_pd(s, dz),
-                );
+                let (fx, fy) = (_mm512_mul_pd(s, dx), _mm512_mul_pd(s, dy));
                 ax = _mm512_add_pd(ax, fx);
                 ay = _mm512_add_pd(ay, fy);
-                az = _mm512_add_pd(az, fz);
-                let u0 = _mm512_unpacklo_pd(fx, fy); // fx0 fy0 fx2 fy2 | fx4 fy4 fx6 fy6
-                let u1 = _mm512_unpackhi_pd(fx, fy); // fx1 fy1 fx3 fy3 | fx5 fy5 fx7 fy7
-                let u2 = _mm512_unpacklo_pd(fz, zero); // fz0 0 fz2 0 | fz4 0 fz6 0
-                let u3 = _mm512_unpackhi_pd(fz, zero); // fz1 0 fz3 0 | fz5 0 fz7 0
-                let e02 = _mm512_permutex2var_pd(u0, out_lo, u2);
-                let e46 = _mm512_permutex2var_pd(u0, out_hi, u2);
-                let o13 = _mm512_permutex2var_pd(u1, out_lo, u3);
-                let o57 = _mm512_permutex2var_pd(u1, out_hi, u3);
-                let add = |slot: usize, v: __m256d| {
-                    let w = win.add(4 * (slot - base));
-                    _mm256_store_pd(w, _mm256_add_pd(_mm256_load_pd(w), v));
-                };
-                add(b[0], _mm512_castpd512_pd256(e02));
-                add(b[1], _mm512_castpd512_pd256(o13));
-                add(b[2], _mm512_extractf64x4_pd::<1>(e02));
-                add(b[3], _mm512_extractf64x4_pd::<1>(o13));
-                add(b[4], _mm512_castpd512_pd256(e46));
-                add(b[5], _mm512_castpd512_pd256(o57));
-                add(b[6], _mm512_extractf64x4_pd::<1>(e46));
-                add(b[7], _mm512_extractf64x4_pd::<1>(o57));
+                let u0 = _mm512_unpacklo_pd(fx, fy); // fx0 fy0 | fx2 fy2 | fx4 fy4 | fx6 fy6
+                let u1 = _mm512_unpackhi_pd(fx, fy); // fx1 fy1 | fx3 fy3 | fx5 fy5 | fx7 fy7
+                if PLANAR {
+                    // Only (F_x, F_y) change: 128-bit updates of the window entries.
+                    let add = |slot: usize, v: __m128d| {
+                        let w = win.add(4 * (slot - base));
+                        _mm_store_pd(w, _mm_add_pd(_mm_load_pd(w), v));
+                    };
+                    add(b[0], _mm512_castpd512_pd128(u0));
+                    add(b[1], _mm512_castpd512_pd128(u1));
+                    add(b[2], lane::<1>(u0));
+                    add(b[3], lane::<1>(u1));
+                    add(b[4], lane::<2>(u0));
+                    add(b[5], lane::<2>(u1));
+                    add(b[6], lane::<3>(u0));
+                    add(b[7], lane::<3>(u1));
+                } else {
+                    let fz = _mm512_mul_pd(s, dz);
+                    az = _mm512_add_pd(az, fz);
+                    let u2 = _mm512_unpacklo_pd(fz, zero); // fz0 0 fz2 0 | fz4 0 fz6 0
+                    let u3 = _mm512_unpackhi_pd(fz, zero); // fz1 0 fz3 0 | fz5 0 fz7 0
+                    let e02 = _mm512_permutex2var_pd(u0, out_lo, u2);
+                    let e46 = _mm512_permutex2var_pd(u0, out_hi, u2);
+                    let o13 = _mm512_permutex2var_pd(u1, out_lo, u3);
+                    let o57 = _mm512_permutex2var_pd(u1, out_hi, u3);
+                    let add = |slot: usize, v: __m256d| {
+                        let w = win.add(4 * (slot - base));
+                        _mm256_store_pd(w, _mm256_add_pd(_mm256_load_pd(w), v));
+                    };
+                    add(b[0], _mm512_castpd512_pd256(e02));
+                    add(b[1], _mm512_castpd512_pd256(o13));
+                    add(b[2], _mm512_extractf64x4_pd::<1>(e02));
+                    add(b[3], _mm512_extractf64x4_pd::<1>(o13));
+                    add(b[4], _mm512_castpd512_pd256(e46));
+                    add(b[5], _mm512_castpd512_pd256(o57));
+                    add(b[6], _mm512_extractf64x4_pd::<1>(e46));
+                    add(b[7], _mm512_extractf64x4_pd::<1>(o57));
+                }
             }
         }
         let sum = |v: __m512d| {
@@ -828,7 +870,9 @@ mod avx512 {
         let w = &mut window[a - base].0;
         w[0] -= sum(ax);
         w[1] -= sum(ay);
-        w[2] -= sum(az);
+        if !PLANAR {
+            w[2] -= sum(az);
+        }
     }
 }
 

@@ -245,8 +245,8 @@ fn particle_forces_k<const K: usize>(
                 for a in 0..3 {
                     if active[a] {
                         let s: Nodes<K> = grid.face_nodes(a, &w);
-                        u[a] = s.interpolate(&f.velocity[a]);
-                        grad[a] = s.interpolate(&f.pressure_gradient[a]);
+                        u[a] = s.interpolate(&f.mean_velocity[a]);
+                        grad[a] = s.interpolate(&f.mean_pressure_gradient[a]);
                     }
                 }
                 fd[k] = beta[i] * (u - p.velocity[i]);

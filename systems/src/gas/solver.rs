@@ -467,6 +467,16 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
                     let inertia = eps[face] * rho_f * if top { 0.5 * vol } else { vol };
                     let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
                     source[face] = -(beta[face] * u_new - bv[face]);
+                    if a == 1 {
+                        let mut b = DEBUG_BUDGET.lock().unwrap();
+                        b[0] += inertia * (u_new - u) / dt;
+                        b[1] += -inertia * dp * inv_h / rho_f;
+                        b[2] += inertia * g[a];
+                        b[3] += inertia * mu * lap / rho_f;
+                        b[4] += -inertia * conv;
+                        b[5] += source[face];
+                        b[6] += 1.0;
+                    }
                     new_u[face] = u_new;
                     umax = umax.max(u_new.abs());
                 }
@@ -541,3 +551,5 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
     f.steps += 1;
     f.time += dt;
 }
+
+pub static DEBUG_BUDGET: std::sync::Mutex<[f64; 8]> = std::sync::Mutex::new([0.0; 8]);

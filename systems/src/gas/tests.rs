@@ -72,9 +72,16 @@ fn porosity_deposit_is_conservative() {
     let solid = deposit_solid(&field, &p, PorosityMapping::Volume);
     let expected = 500.0 * 4.0 / 3.0 * std::f64::consts::PI * 5e-5f64.powi(3);
     // Sums of 500 products of weights summing to 1: a few ulps per particle.
-    for (name, v) in [("cells", &solid.cells), ("x faces", &solid.faces[0]), ("y faces", &solid.faces[1])] {
+    for (name, v) in [
+        ("cells", &solid.cells),
+        ("x faces", &solid.faces[0]),
+        ("y faces", &solid.faces[1]),
+    ] {
         let total: f64 = v.iter().sum();
-        assert!((total - expected).abs() < 1e-12 * expected, "{name}: {total} vs {expected}");
+        assert!(
+            (total - expected).abs() < 1e-12 * expected,
+            "{name}: {total} vs {expected}"
+        );
     }
 }
 
@@ -158,4 +165,49 @@ fn hydrostatic_initial_state_is_discretely_steady() {
         (head - rho * 9.81 * 32e-3).abs() < 1e-3 * rho * 9.81 * 32e-3,
         "head {head}"
     );
+}
+
+#[test]
+fn face_solid_and_pressure_force_are_consistent() {
+    // sum_f (1 - eps_f) V_f dp_f = sum_p V_p dp(x_p): the pressure forces on gas and particles
+    // add up to the column's -sum_f V_f dp_f.
+    let g = GasGrid::new([5, 25, 1], 2e-3, 10e-3, 1e-4, true);
+    let mut field = GasField::new(g, GasProperties::default(), 1e-6, 1, 1);
+    let sp = species(5e-5);
+    let mut p = Particles::default();
+    let mut s = 5;
+    for i in 0..300 {
+        let x = DVec3::new(5e-5 + lcg(&mut s) * 1.9e-3, 5e-5 + lcg(&mut s) * 3e-3, 0.0);
+        p.push(i, 0, &sp, 5e-5, x);
+    }
+    update_porosity(
+        &mut field,
+        &p,
+        &PorosityParams {
+            min_porosity: 0.01,
+            ..Default::default()
+        },
+    );
+    for a in 0..2 {
+        for v in field.mean_pressure_gradient[a].iter_mut() {
+            *v = 1e3 * (lcg(&mut s) - 0.3);
+        }
+    }
+    let mut forces = GasParticleForces::default();
+    particle_forces(&field, &p, &mut forces, &DiFeliceParams::default());
+    for a in 0..2 {
+        let d = g.face_dims(a);
+        let mut gas_side = 0.0;
+        for k in 0..g.faces(a) {
+            let along = [k % d[0], (k / d[0]) % d[1]][a];
+            gas_side += (1.0 - field.face_porosity[a][k])
+                * g.face_volume(a, along)
+                * field.mean_pressure_gradient[a][k];
+        }
+        let particle_side: f64 = -forces.pressure.iter().map(|f| f[a]).sum::<f64>();
+        assert!(
+            (gas_side - particle_side).abs() < 1e-12 * particle_side.abs(),
+            "axis {a}: {gas_side} vs {particle_side}"
+        );
+    }
 }

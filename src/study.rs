@@ -172,7 +172,11 @@ pub fn study(dir: &Path, registry: &Arc<Registry>, opts: &StudyOptions) -> Resul
     std::thread::scope(|scope| {
         for _ in 0..jobs {
             scope.spawn(|| {
-                while let Some(case) = queue.lock().unwrap().pop_front() {
+                loop {
+                    // Take the next case and release the lock before running it.
+                    let Some(case) = queue.lock().unwrap().pop_front() else {
+                        break;
+                    };
                     let r = run_case(case, opts, threads, registry, &multi);
                     results
                         .lock()

@@ -35,7 +35,6 @@ struct Case<'a> {
     walls: &'a str,
     time_step: f64,
     stiffness_factor: f64,
-    restitution: &'a str,
     systems: String,
 }
 
@@ -81,7 +80,6 @@ impl Default for Case<'_> {
             walls: "[]",
             time_step: 5e-7,
             stiffness_factor: 1.0,
-            restitution: "None",
             systems: String::new(),
         }
     }
@@ -307,29 +305,27 @@ fn packed_bed_below_minimum_fluidization_follows_the_di_felice_prediction() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Fluidized bed.
+// Fluidized bed, momentum exchange, mass conservation, determinism.
 
-/// A loose jittered lattice of `n` spheres in the lower part of a column `width` wide.
+/// A loose jittered triangular lattice of `n` spheres in the lower part of a column `width` wide.
 fn loose_bed(n: usize, width: f64, seed: u64) -> Vec<DVec3> {
     let pitch = 1.1 * 2.0 * R;
-    let per_row = ((width - 2.0 * R) / pitch).floor() as usize;
+    let per_row = ((width - 3.0 * R) / pitch).floor() as usize;
     let mut rng = Lcg(seed);
     (0..n)
         .map(|k| {
             let (i, j) = (k % per_row, k / per_row);
             let jitter = 0.04 * R * (rng.next() - 0.5);
-            DVec3::new(
-                R + 0.05 * R + (i as f64 + 0.5 * (j % 2) as f64 * 0.9) * pitch + jitter,
-                R + 0.05 * R + j as f64 * pitch,
-                0.0,
-            )
+            let x = 1.05 * R + (i as f64 + 0.5 * (j % 2) as f64) * pitch + jitter;
+            DVec3::new(x, 1.05 * R + j as f64 * pitch * 0.9, 0.0)
         })
         .collect()
 }
 
 /// A small softened fluidized bed: `n` spheres in a 2 mm x 10 mm column (5 x 25 gas cells),
-/// Young's moduli x 1e-3 (dt = 1e-6 s, 0.28 of the Rayleigh step), restitution 0.9.
-fn small_bed(n: usize, v_g: f64, extra: &str) -> Case<'static> {
+/// Young's moduli x 1e-3 so that dt = 1e-6 s (0.28 of the Rayleigh step), restitution 0.9,
+/// the gas stepped every 2 DEM steps (its sub-steps from the acoustic limit).
+fn small_bed(n: usize, v_g: f64) -> Case<'static> {
     Case {
         column: (2e-3, 10e-3, 1e-4),
         csv: csv_of(&loose_bed(n, 2e-3, 7)),
@@ -339,7 +335,7 @@ fn small_bed(n: usize, v_g: f64, extra: &str) -> Case<'static> {
         systems: format!(
             r#"[(name: "neighbour_grid"), (name: "hertz_mindlin", params: (restitution: Some(0.9))),
                 (name: "porosity"), (name: "di_felice_drag"),
-                (name: "gas", params: (cells: (5, 25, 1), inlet_velocity: {v_g:e}, substeps: 2{extra})),
+                (name: "gas", every: 2, params: (cells: (5, 25, 1), inlet_velocity: {v_g:e})),
                 (name: "gravity"), (name: "integration")]"#
         ),
         ..Default::default()
@@ -348,140 +344,296 @@ fn small_bed(n: usize, v_g: f64, extra: &str) -> Case<'static> {
 
 #[test]
 fn fluidized_bed_pressure_drop_equals_bed_weight_per_area() {
+    // 300 spheres (W/A = 11.56 Pa) at v_g = 30 mm/s, 5 U_mf (Di Felice, eps = 0.4: 6.3 mm/s):
+    // the bed expands and bubbles; dp is averaged over 0.03-0.15 s, after the start-up.
     let dir = temp_dir();
     let n = 300;
-    let mut sim = small_bed(n, 0.03, "").build(dir.path());
-    let (mut sum, mut count) = (0.0, 0);
-    let mut trace = Vec::new();
-    for step in 0..300_000u64 {
+    let mut sim = small_bed(n, 0.03).build(dir.path());
+    let area = 2e-3 * 1e-4;
+    let (mut dp_sum, mut gas_weight_sum, mut support_sum, mut count) = (0.0, 0.0, 0.0, 0);
+    let mut window_means = Vec::new();
+    let mut window = (0.0, 0);
+    for step in 1..=150_000u64 {
         sim.step();
-        if step >= 100_000 && step % 100 == 0 {
-            sum += field(&sim).pressure_drop();
+        if step > 30_000 && step % 100 == 0 {
+            let f = field(&sim);
+            let dp = f.pressure_drop();
+            dp_sum += dp;
+            gas_weight_sum += f.total_mass() * G / area;
+            let forces = sim.world.resource::<GasParticleForces>();
+            support_sum += forces
+                .drag
+                .iter()
+                .chain(&forces.pressure)
+                .map(|x| x.y)
+                .sum::<f64>();
             count += 1;
-        }
-        if step % 10_000 == 0 {
-            let p = sim.particles();
-            let top = p.position.iter().map(|x| x.y).fold(0.0, f64::max);
-            trace.push((step, field(&sim).pressure_drop(), top));
-        }
-    }
-    let weight = n as f64 * sphere_mass() * G / (2e-3 * 1e-4);
-    let head = P0 / C2 * G * 10e-3;
-    let dp = sum / count as f64;
-    eprintln!(
-        "fluidized bed: mean dp {dp} Pa, weight/area {weight} Pa + gas head {head} Pa; trace {trace:?}"
-    );
-    assert!((dp / (weight + head) - 1.0).abs() < 0.03);
-}
-
-#[test]
-#[ignore]
-fn probe_fluidized_balance() {
-    let dir = temp_dir();
-    let n = 300;
-    let v: f64 = std::env::var("VG").map_or(0.03, |s| s.parse().unwrap());
-    let extra = std::env::var("EXTRA").unwrap_or_default();
-    let mut sim = small_bed(n, v, &extra).build(dir.path());
-    let (mut sdp, mut sd, mut sp, mut count) = (0.0, 0.0, 0.0, 0);
-    let (mut t1, mut tall, mut t0, mut mg, mut src) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for step in 0..150_000u64 {
-        sim.step();
-        if step >= 50_000 && step % 50 == 0 {
-            sdp += field(&sim).pressure_drop();
-            {
-                let f = field(&sim);
-                let g = f.grid;
-                let d = g.face_dims(1);
-                for k in 0..g.faces(1) {
-                    let j = (k / d[0]) % d[1];
-                    let vf = g.face_volume(1, j);
-                    t1 -= f.face_porosity[1][k] * vf * f.mean_pressure_gradient[1][k];
-                    tall -= vf * f.mean_pressure_gradient[1][k];
-                    if j == 0 {
-                        t0 -= f.face_porosity[1][k] * vf * f.mean_pressure_gradient[1][k];
-                    }
-                }
-                mg += f.total_mass() * G;
-                src -= f.momentum_source[1].iter().sum::<f64>();
+            window.0 += dp;
+            window.1 += 1;
+            if window.1 == 100 {
+                window_means.push(window.0 / 100.0);
+                window = (0.0, 0);
             }
-            let f = sim.world.resource::<GasParticleForces>();
-            sd += f.drag.iter().map(|x| x.y).sum::<f64>();
-            sp += f.pressure.iter().map(|x| x.y).sum::<f64>();
-            count += 1;
         }
     }
     let c = count as f64;
-    let weight = n as f64 * sphere_mass() * G;
-    let area = 2e-3 * 1e-4;
+    let weight = n as f64 * sphere_mass() * G / area;
+    let gas_weight = gas_weight_sum / c;
+    let dp = dp_sum / c;
+    let support = support_sum / c / (n as f64 * sphere_mass() * G);
+    let spread = window_means.iter().map(|m| (m - dp).powi(2)).sum::<f64>()
+        / (window_means.len() - 1) as f64;
     eprintln!(
-        "dp A = {:e} N, sum f_d = {:e}, sum f_p = {:e}, f_d + f_p = {:e}, weight = {weight:e}; dp = {} Pa vs W/A {}; mean porosity of the gas {}",
-        sdp / c * area,
-        sd / c,
-        sp / c,
-        (sd + sp) / c,
-        sdp / c,
-        weight / area,
-        mean(&field(&sim).porosity)
+        "fluidized bed: mean dp {dp:.4} Pa, W/A {weight:.4} Pa + gas weight/A {gas_weight:.4} Pa, ratio {:.4}; \
+         gas forces carry {support:.4} of the weight; 10 ms window means {window_means:.3?} (std error {:.3} Pa)",
+        dp / (weight + gas_weight),
+        (spread / window_means.len() as f64).sqrt()
     );
-    {
-        let f = field(&sim);
-        let g = f.grid;
-        let d = g.face_dims(1);
-        let (mut a, mut b, mut clamped, mut minf) = (0.0, 0.0, 0, 1.0f64);
-        for k in 0..g.faces(1) {
-            let j = (k / d[0]) % d[1];
-            let vf = g.face_volume(1, j);
-            a += vf * f.mean_pressure_gradient[1][k];
-            b += (1.0 - f.face_porosity[1][k]) * vf * f.mean_pressure_gradient[1][k];
-            if f.face_porosity[1][k] <= 0.3 {
-                clamped += 1;
-            }
-            minf = minf.min(f.face_porosity[1][k]);
+    // dp A = sum (f_d + f_p) + gas weight holds at every gas step up to the change of the gas
+    // momentum (the pressure forces on gas and particles add up to -grad p): 0.5 % bounds the
+    // sampled average.
+    let carried = support * weight + gas_weight;
+    assert!(
+        (dp / carried - 1.0).abs() < 5e-3,
+        "dp {dp} Pa vs gas-carried weight {carried} Pa"
+    );
+    // What the gas does not carry rests on the base and walls in collisions: ~1 % in this dense
+    // bubbling bed. The 10 ms window means scatter by ~0.05 Pa (std error 0.02 Pa, 0.2 %), so
+    // "a few per cent", 3 %, is the contact share plus a wide margin.
+    assert!(
+        (dp / (weight + gas_weight) - 1.0).abs() < 0.03,
+        "dp {dp} Pa vs {} Pa",
+        weight + gas_weight
+    );
+    assert!(
+        support > 0.95 && support < 1.01,
+        "gas forces carry {support} of the weight"
+    );
+}
+
+#[test]
+fn momentum_exchange_between_particles_and_gas_balances_to_round_off() {
+    // At every gas step: sum over particles of the drag = minus the sum over faces of the gas
+    // momentum source (both built from the same beta_p, weights and sub-step-averaged velocity).
+    let dir = temp_dir();
+    let mut sim = small_bed(300, 0.05).build(dir.path());
+    let mut worst: f64 = 0.0;
+    for step in 1..=4000u64 {
+        sim.step();
+        if step % 500 == 0 {
+            let drag = sim.world.resource::<GasParticleForces>().total_drag();
+            let f = field(&sim);
+            let source = f.total_momentum_source();
+            let scale: f64 = sim
+                .world
+                .resource::<GasParticleForces>()
+                .drag
+                .iter()
+                .map(|d| d.length())
+                .sum();
+            let cells: DVec3 = (0..f.grid.cells()).map(|c| f.cell_momentum_source(c)).sum();
+            // Sums of ~1e3 terms of either sign: round-off ~ 1e-16 x sqrt(N) x the sum of magnitudes.
+            let error = (drag + source).length() / scale;
+            let error_cells = (drag + cells).length() / scale;
+            assert!(
+                error < 1e-13 && error_cells < 1e-13,
+                "step {step}: drag {drag} vs source {source} ({error:e}, cells {error_cells:e})"
+            );
+            assert!(scale > 0.0);
+            worst = worst.max(error).max(error_cells);
         }
-        let fp: f64 = sim
-            .world
-            .resource::<GasParticleForces>()
-            .pressure
-            .iter()
-            .map(|x| x.y)
-            .sum();
-        let minc = f.raw_porosity.iter().cloned().fold(1.0, f64::min);
-        eprintln!(
-            "sum V_f dp = {a:e} (dp A = {:e} from the rows), sum (1-eps_f) V_f dp = {b:e}, -sum f_p = {:e}, clamped faces {clamped}, min face eps {minf}, min raw cell eps {minc}, wave factor {} substeps {}",
-            -f.pressure_drop() * 2e-3 * 1e-4,
-            -fp,
-            f.wave_factor,
-            f.substeps_used
-        );
     }
-    {
-        let b = triboflow::systems::gas::solver::DEBUG_BUDGET
-            .lock()
+    eprintln!("momentum exchange: largest |sum f_d + sum S| / sum |f_d| = {worst:e}");
+}
+
+#[test]
+fn gas_mass_is_conserved_to_round_off() {
+    // Inflow - outflow = change of the gas mass in the column, with moving particles changing the
+    // porosity at every gas step (the gas mass of a cell is the conserved variable).
+    let dir = temp_dir();
+    let mut sim = small_bed(300, 0.05).build(dir.path());
+    sim.step();
+    sim.step();
+    let f = field(&sim);
+    let (m0, in0, out0) = (f.total_mass(), f.mass_in, f.mass_out);
+    for _ in 0..20_000 {
+        sim.step();
+    }
+    let f = field(&sim);
+    let change = f.total_mass() - m0;
+    let net = (f.mass_in - in0) - (f.mass_out - out0);
+    // 10^4 gas sub-steps x 125 cells of updates m += dt dm, each rounding at 1e-16 relative of
+    // the column mass: a random walk of ~1e-16 x sqrt(1.25e6) ~ 1e-13 of the mass; 1e-11 bounds it.
+    let error = (change - net).abs() / m0;
+    eprintln!(
+        "gas mass: change {change:e} kg, inflow - outflow {net:e} kg, error {error:e} of the mass {m0:e} kg"
+    );
+    assert!(net.abs() > 1e-6 * m0, "the test must exchange mass");
+    assert!(error < 1e-11, "mass balance error {error:e}");
+}
+
+#[test]
+fn coupled_run_is_bit_identical_on_one_and_two_threads() {
+    let dir = temp_dir();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
             .unwrap();
-        let n = b[6] / 125.0; // faces of axis y per substep
-        eprintln!(
-            "solver budget (per substep average): d/dt {:e}, pressure {:e}, gravity {:e}, viscous {:e}, convection {:e}, source {:e}",
-            b[0] / n,
-            b[1] / n,
-            b[2] / n,
-            b[3] / n,
-            b[4] / n,
-            b[5] / n
-        );
+        pool.install(|| {
+            let mut sim = small_bed(300, 0.05).build(dir.path());
+            for _ in 0..3000 {
+                sim.step();
+            }
+            let f = field(&sim).clone();
+            (
+                sim.particles().clone(),
+                f,
+                sim.world.resource::<GasParticleForces>().clone(),
+            )
+        })
+    };
+    let (p1, f1, g1) = run(1);
+    let (p2, f2, g2) = run(2);
+    assert!(
+        p1.position
+            .iter()
+            .zip(&p2.position)
+            .all(|(a, b)| a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits))
+    );
+    assert!(p1 == p2, "particles differ");
+    assert!(
+        f1.pressure
+            .iter()
+            .zip(&f2.pressure)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "gas pressure differs"
+    );
+    assert!(f1 == f2, "gas field differs");
+    assert!(g1 == g2, "gas forces differ");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Single settling sphere.
+
+#[test]
+fn single_sphere_settles_at_its_di_felice_terminal_velocity() {
+    // One sphere released in still gas in a tall 1D column (1 x 50 cells of 2 mm): no porosity
+    // system (eps = 1), one-way coupling so the gas stays at rest; drag plus the pressure-gradient
+    // force of the hydrostatic gas (buoyancy). Terminal velocity from
+    // m g = rho_g V_p g + f_d(eps = 1, v_t), solved by bisection.
+    let dir = temp_dir();
+    let case = Case {
+        column: (2e-3, 100e-3, 1e-4),
+        csv: csv_of(&[DVec3::new(1e-3, 95e-3, 0.0)]),
+        time_step: 1e-5,
+        systems: r#"[(name: "di_felice_drag", params: (two_way: false)),
+                     (name: "gas", params: (cells: (1, 50, 1), inlet_velocity: 0.0, substeps: 2)),
+                     (name: "gravity"), (name: "integration")]"#
+            .into(),
+        ..Default::default()
+    };
+    let mut sim = case.build(dir.path());
+    let (mut v_prev, mut v) = (0.0, 0.0);
+    for step in 1..=25_000u64 {
+        sim.step();
+        if step == 24_000 {
+            v_prev = -sim.particles().velocity[0].y;
+        }
+        v = -sim.particles().velocity[0].y;
     }
+    let y = sim.particles().position[0].y;
+    let rho_g = field(&sim).interpolate_cells(&field(&sim).density, sim.particles().position[0]);
+    let balance = |v: f64| {
+        sphere_mass() * G
+            - rho_g * sphere_volume() * G
+            - di_felice_coefficient(2.0 * R, 1.0, v, rho_g, MU) * v
+    };
+    let (mut lo, mut hi) = (0.0, 10.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if balance(mid) > 0.0 {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    let v_t = 0.5 * (lo + hi);
     eprintln!(
-        "time averages: -sum eps_f V_f dp = {:e} (inlet faces {:e}), -sum V_f dp = {:e}, gas weight {:e}, -sum S = {:e}",
-        t1 / c,
-        t0 / c,
-        tall / c,
-        mg / c,
-        src / c
+        "settling sphere: v = {v} m/s (10 ms earlier {v_prev}), Di Felice terminal {v_t} m/s, at y = {y} m"
     );
-    let stats = sim
-        .world
-        .resource::<triboflow::systems::state::ContactStats>();
+    assert!(y > 5e-3, "the sphere reached the base");
+    // 0.25 s is 7 relaxation times v_t/g: the approach residual is e^-7 ~ 1e-3 of v_t at worst
+    // (the drag is nonlinear, the true decay faster); rho_g varies by 1e-5 along the fall.
+    assert!(
+        (v / v_t - 1.0).abs() < 2e-3,
+        "settling velocity {v} m/s vs terminal {v_t} m/s"
+    );
+    assert!((v - v_prev).abs() < 1e-3 * v_t, "not yet terminal");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Minimum-fluidization analysis.
+
+#[test]
+fn umf_analysis_recovers_the_intersection_of_packed_bed_line_and_plateau() {
+    // A synthetic ramp 0 -> 16 -> 0 mm/s: dp = head + k v below U_mf = 6 mm/s, the plateau
+    // W/A + head above, with a +-0.2 Pa wiggle; the analysis must give U_mf to within the bin
+    // width (0.64 mm/s) and the files.
+    let dir = temp_dir();
+    let (head, weight, u_mf) = (0.37, 48.1, 6e-3);
+    let k = weight / u_mf;
+    let mut csv = String::from("time,inlet_velocity,pressure_drop,bed_weight_pressure\n");
+    for s in 0..=900 {
+        let t = s as f64 * 1e-3;
+        let v = if t < 0.02 {
+            0.0
+        } else if t < 0.42 {
+            0.016 * (t - 0.02) / 0.4
+        } else if t < 0.47 {
+            0.016
+        } else if t < 0.87 {
+            0.016 * (0.87 - t) / 0.4
+        } else {
+            0.0
+        };
+        let dp = head + (k * v).min(weight) + 0.2 * (s as f64 * 0.7).sin();
+        csv += &format!("{t:e},{v:e},{dp:e},{weight:e}\n");
+    }
+    std::fs::write(dir.path().join("timeseries.csv"), csv).unwrap();
+    let curve = triboflow::plugins::gas::umf_curve(dir.path()).unwrap();
     eprintln!(
-        "contacts now: pp {} pw {}",
-        stats.particle_contacts, stats.wall_contacts
+        "umf analysis: up {:?}, down {:?}, head {}, plateau {}",
+        curve.u_mf_up, curve.u_mf_down, curve.head, curve.plateau
     );
+    for u in [curve.u_mf_up.unwrap(), curve.u_mf_down.unwrap()] {
+        assert!((u - u_mf).abs() < 0.64e-3, "U_mf {u}");
+    }
+    assert!((curve.head - head).abs() < 0.2);
+    assert!(dir.path().join("umf.csv").exists() && dir.path().join("umf.png").exists());
+    let text = std::fs::read_to_string(dir.path().join("umf.csv")).unwrap();
+    assert!(text.starts_with("inlet_velocity,pressure_drop,direction,samples"));
+    assert!(text.contains(",up,") && text.contains(",down,"));
+}
+
+#[test]
+fn gas_field_vtk_is_a_rectilinear_grid_with_the_cell_data() {
+    let sim = empty_column("FreeSlip", 10);
+    let dir = temp_dir();
+    let path = dir.path().join("gas.vtk");
+    let column = *sim.world.resource::<triboflow::systems::state::Column>();
+    triboflow::plugins::gas::write_gas_vtk(field(&sim), &column, &path).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("DATASET RECTILINEAR_GRID") && text.contains("DIMENSIONS 11 81 2"));
+    assert!(text.contains("CELL_DATA 800"));
+    for name in [
+        "SCALARS pressure",
+        "SCALARS porosity",
+        "SCALARS gas_density",
+        "VECTORS gas_velocity",
+        "VECTORS momentum_source",
+    ] {
+        assert!(text.contains(name), "{name} missing");
+    }
+    assert!(!path.with_extension("vtk.tmp").exists());
 }

@@ -89,6 +89,7 @@ impl SystemPlugin for DiFeliceParams {
             beta: vec![0.0; n],
             drag: vec![Default::default(); n],
             pressure: vec![Default::default(); n],
+            total: vec![Default::default(); n],
         });
         ctx.persist::<GasParticleForces>("gas_particle_forces");
         ctx.add_system_each_step(apply_gas_forces_timed);
@@ -176,25 +177,17 @@ impl SystemPlugin for GasParams {
         } else {
             period_from_cfl(&grid, self, dt)
         };
+        // With a given period, enough sub-steps for the acoustic limit (at least `substeps`).
         let c = self.properties().sound_speed_squared().sqrt();
-        let dt_sub = every as f64 * dt / self.substeps as f64;
-        let courant = dt_sub * c * inverse_length(&grid);
-        if courant > 1.0 {
-            bail!(
-                "gas step every {every} DEM steps in {} sub-steps (dt = {dt_sub:e} s) violates the acoustic limit: \
-                 Courant number {courant:.3} > 1 (c = {c:.1} m/s, cells {:e} x {:e} m); lower `every`, raise `substeps` \
-                 or leave `every` at 1",
-                self.substeps,
-                grid.h[0],
-                grid.h[1]
-            );
-        }
+        let needed =
+            every as f64 * dt * (c + self.max_gas_speed) * inverse_length(&grid) / self.cfl;
+        let substeps = self.substeps.max(needed.ceil() as u64).max(1);
         ctx.world.insert_resource(GasField::new(
             grid,
             self.properties(),
             every as f64 * dt,
             every,
-            self.substeps,
+            substeps,
         ));
         ctx.world.insert_resource(self.clone());
         ctx.world.insert_resource(GasTimers::default());
@@ -539,10 +532,19 @@ fn plot_umf(path: &Path, c: &UmfCurve) -> Result<()> {
             ))?
             .label(format!("bed weight / area + gas head = {plateau:.2} Pa"))
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));
-        for (dir, colour, name, slope) in [
-            (1i8, RED, "increasing v_g", c.slope_up),
-            (-1, BLUE, "decreasing v_g", c.slope_down),
+        // Increasing leg: filled red dots; decreasing: blue rings around them (both stay visible
+        // where the legs coincide).
+        for (dir, colour, name, slope, size) in [
+            (1i8, RED, "increasing v_g", c.slope_up, 4),
+            (-1, BLUE, "decreasing v_g", c.slope_down, 7),
         ] {
+            let style = move |c: RGBColor| {
+                if dir > 0 {
+                    c.filled()
+                } else {
+                    c.stroke_width(2)
+                }
+            };
             let pts: Vec<(f64, f64)> = c
                 .points
                 .iter()
@@ -552,10 +554,10 @@ fn plot_umf(path: &Path, c: &UmfCurve) -> Result<()> {
             chart
                 .draw_series(
                     pts.iter()
-                        .map(|&(x, y)| Circle::new((x, y), 4, colour.filled())),
+                        .map(|&(x, y)| Circle::new((x, y), size, style(colour))),
                 )?
                 .label(name)
-                .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
+                .legend(move |(x, y)| Circle::new((x + 10, y), size, style(colour)));
             if let Some(k) = slope {
                 let x_end = ((plateau - c.head) / k * 1e3).min(vmax);
                 chart.draw_series(LineSeries::new(

@@ -139,7 +139,7 @@ impl CondenserCharging {
             ));
         }
         if let Some(tau) = self.relaxation_time
-            && !(tau > 0.0)
+            && !(tau.is_finite() && tau > 0.0)
         {
             return Err(format!(
                 "`relaxation_time` must be > 0 (or None), got {tau}"

@@ -926,7 +926,7 @@ impl ImageState {
 /// match the particle count, e.g. on the first step).
 #[inline]
 fn due(step: u64, every: u64, stored: usize, n: usize) -> bool {
-    step % every.max(1) == 0 || stored != n
+    step.is_multiple_of(every.max(1)) || stored != n
 }
 
 /// System: Coulomb forces, recomputed on every `every`-th step, the stored force added each step.

@@ -54,6 +54,8 @@ pub struct GasParticleForces {
     pub drag: Vec<DVec3>,
     /// Pressure-gradient force f_p [N].
     pub pressure: Vec<DVec3>,
+    /// f_d + f_p, what every DEM step adds [N].
+    pub total: Vec<DVec3>,
 }
 
 impl GasParticleForces {
@@ -61,6 +63,7 @@ impl GasParticleForces {
         self.beta.resize(n, 0.0);
         self.drag.resize(n, DVec3::ZERO);
         self.pressure.resize(n, DVec3::ZERO);
+        self.total.resize(n, DVec3::ZERO);
     }
 
     /// Sum of the particle drag forces (in particle order) [N].
@@ -231,11 +234,13 @@ fn particle_forces_k<const K: usize>(
         beta,
         drag,
         pressure,
+        total,
     } = forces;
     drag.par_chunks_mut(CHUNK)
         .zip(pressure.par_chunks_mut(CHUNK))
+        .zip(total.par_chunks_mut(CHUNK))
         .enumerate()
-        .for_each(|(c, (fd, fp))| {
+        .for_each(|(c, ((fd, fp), ft))| {
             for k in 0..fd.len() {
                 let i = c * CHUNK + k;
                 let x = p.position[i];
@@ -256,23 +261,18 @@ fn particle_forces_k<const K: usize>(
                 } else {
                     DVec3::ZERO
                 };
+                ft[k] = fd[k] + fp[k];
             }
         });
 }
 
 /// System (every DEM step): adds the held gas forces f_d + f_p to the particle forces.
 pub fn apply_gas_forces(forces: Res<GasParticleForces>, mut particles: ResMut<Particles>) {
-    if forces.drag.len() != particles.len() {
+    if forces.total.len() != particles.len() {
         return;
     }
-    particles
-        .force
-        .par_chunks_mut(CHUNK)
-        .zip(forces.drag.par_chunks(CHUNK))
-        .zip(forces.pressure.par_chunks(CHUNK))
-        .for_each(|((f, d), q)| {
-            for k in 0..f.len() {
-                f[k] += d[k] + q[k];
-            }
-        });
+    // A serial pass: 2500 additions cost ~2 us, less than waking the thread pool.
+    for (f, g) in particles.force.iter_mut().zip(&forces.total) {
+        *f += *g;
+    }
 }

@@ -565,29 +565,37 @@ impl GasField {
         s / (g.n[0] * g.n[2]) as f64
     }
 
-    /// Mean pressure on the inlet plane y = 0 [Pa]: p of the first row minus half a cell times the
-    /// pressure gradient of the inlet face, which the steady balance of the inlet half cell gives
-    /// (it carries the drag of the particles there and its gas weight).
-    pub fn inlet_pressure(&self) -> f64 {
+    /// Pressure drop over the column [Pa]: inlet plane minus outlet plane (p0), from the pressure
+    /// gradients that acted on the gas and the particles in the last gas step (their sub-step
+    /// average), -sum_j h_j dp/dy_j along every column of faces (h_j = h, h/2 at the inlet and
+    /// the outlet), averaged over the columns. This is the pressure drop the bed is held by: with
+    /// it the momentum balance of gas and particles closes exactly (the instantaneous cell
+    /// pressures also carry the jumps of the porosity updates).
+    pub fn pressure_drop(&self) -> f64 {
         let g = &self.grid;
         let mut s = 0.0;
         for k in 0..g.n[2] {
             for i in 0..g.n[0] {
-                s += self.pressure[g.cell(i, 0, k)]
-                    - 0.5 * g.h[1] * self.pressure_gradient[1][g.face(1, [i, 0, k])];
+                for j in 0..=g.n[1] {
+                    let h = if j == 0 || j == g.n[1] {
+                        0.5 * g.h[1]
+                    } else {
+                        g.h[1]
+                    };
+                    s -= h * self.mean_pressure_gradient[1][g.face(1, [i, j, k])];
+                }
             }
         }
         s / (g.n[0] * g.n[2]) as f64
     }
 
-    /// Pressure drop over the column: mean pressure on the inlet plane minus the outlet pressure
-    /// p0 (the pressure of the outlet plane by the boundary condition) [Pa].
-    pub fn pressure_drop(&self) -> f64 {
-        self.inlet_pressure() - self.gas.outlet_pressure
+    /// Mean pressure on the inlet plane y = 0 [Pa] (p0 plus [`GasField::pressure_drop`]).
+    pub fn inlet_pressure(&self) -> f64 {
+        self.gas.outlet_pressure + self.pressure_drop()
     }
 
-    /// Mean pressure of the first cell row minus that of the last (the cell-row reading of the
-    /// pressure drop; misses half a row at each end) [Pa].
+    /// Mean pressure of the first cell row minus that of the last (the literal cell-row reading
+    /// of SPEC section 5, from the instantaneous cell pressures) [Pa].
     pub fn row_pressure_drop(&self) -> f64 {
         self.row_pressure(0) - self.row_pressure(self.grid.n[1] - 1)
     }

@@ -264,11 +264,16 @@ fn prescribed(grid: &super::field::GasGrid, a: usize, i: usize) -> bool {
     i == 0 || (i == grid.n[a] && a != 1)
 }
 
-/// Pressure gradient on every face of the active axes [Pa/m]: from the pressures on the solved
-/// faces (the outlet against p0 half a cell away); on a prescribed face (wall, inlet) from the
-/// steady momentum balance of its half-cell control volume, eps_f dp/dx_a V_f = S_f + m_f g_a V_f,
-/// i.e. dp/dx_a = S_f/(eps_f V_f) + rho g_a (the gas there carries the drag of its particles).
+/// Pressure gradient on every face of the active axes [Pa/m]: `solved_pressure_gradient` on the
+/// solved faces, `prescribed_pressure_gradient` on the walls and the inlet.
 pub fn update_pressure_gradient(f: &mut GasField, g: DVec3) {
+    solved_pressure_gradient(f);
+    prescribed_pressure_gradient(f, g);
+}
+
+/// Pressure gradient on the solved faces from the cell pressures (the outlet against p0 half a
+/// cell away) [Pa/m].
+pub fn solved_pressure_gradient(f: &mut GasField) {
     let grid = f.grid;
     let p0 = f.gas.outlet_pressure;
     for a in 0..3 {
@@ -277,33 +282,55 @@ pub fn update_pressure_gradient(f: &mut GasField, g: DVec3) {
         }
         let d = grid.face_dims(a);
         let inv_h = grid.inv_h[a];
-        let half_volume = 0.5 * grid.volume();
         for k in 0..d[2] {
             for j in 0..d[1] {
                 for i in 0..d[0] {
                     let c = [i, j, k];
-                    let face = grid.face(a, c);
-                    let along = c[a];
-                    let gradient = if prescribed(&grid, a, along) {
-                        let mut cc = c;
-                        if along == grid.n[a] {
-                            cc[a] -= 1;
-                        }
-                        let rho = f.density[grid.cell(cc[0], cc[1], cc[2])];
-                        f.momentum_source[a][face] / (f.face_porosity[a][face] * half_volume)
-                            + rho * g[a]
+                    if prescribed(&grid, a, c[a]) {
+                        continue;
+                    }
+                    let mut cl = c;
+                    cl[a] -= 1;
+                    let l = grid.cell(cl[0], cl[1], cl[2]);
+                    let dp = if c[a] == grid.n[a] {
+                        2.0 * (p0 - f.pressure[l])
                     } else {
-                        let mut cl = c;
-                        cl[a] -= 1;
-                        let l = grid.cell(cl[0], cl[1], cl[2]);
-                        let dp = if along == grid.n[a] {
-                            2.0 * (p0 - f.pressure[l])
-                        } else {
-                            f.pressure[grid.cell(i, j, k)] - f.pressure[l]
-                        };
-                        dp * inv_h
+                        f.pressure[grid.cell(i, j, k)] - f.pressure[l]
                     };
-                    f.pressure_gradient[a][face] = gradient;
+                    f.pressure_gradient[a][grid.face(a, c)] = dp * inv_h;
+                }
+            }
+        }
+    }
+}
+
+/// Pressure gradient on the prescribed faces (walls, inlet) from the steady momentum balance of
+/// their half-cell control volume, eps_f dp/dx_a V_f = S_f + m_f g_a V_f, i.e.
+/// dp/dx_a = S_f/(eps_f V_f) + rho g_a (the gas there carries the drag of its particles) [Pa/m].
+pub fn prescribed_pressure_gradient(f: &mut GasField, g: DVec3) {
+    let grid = f.grid;
+    let half_volume = 0.5 * grid.volume();
+    for a in 0..3 {
+        if !grid.active(a) {
+            continue;
+        }
+        let d = grid.face_dims(a);
+        for k in 0..d[2] {
+            for j in 0..d[1] {
+                for i in 0..d[0] {
+                    let c = [i, j, k];
+                    if !prescribed(&grid, a, c[a]) {
+                        continue;
+                    }
+                    let face = grid.face(a, c);
+                    let mut cc = c;
+                    if c[a] == grid.n[a] {
+                        cc[a] -= 1;
+                    }
+                    let rho = f.density[grid.cell(cc[0], cc[1], cc[2])];
+                    f.pressure_gradient[a][face] = f.momentum_source[a][face]
+                        / (f.face_porosity[a][face] * half_volume)
+                        + rho * g[a];
                 }
             }
         }
@@ -369,6 +396,9 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
         f.pressure[c] = f.density[c] * c2;
     }
 
+    // The pressure gradient that acts in this step (forward-backward: the old pressure).
+    solved_pressure_gradient(f);
+
     // Inlet faces carry the interstitial inlet velocity v_g / eps_f.
     for k in 0..n[2] {
         for i in 0..n[0] {
@@ -422,14 +452,12 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
                     let l = grid.cell(cl[0], cl[1], cl[2]);
                     let top = c[a] == n[a];
                     let r = if top { l } else { grid.cell(i, j, k) };
-                    let (rho_f, dp) = if top {
-                        (f.density[l], 2.0 * (p0 - f.pressure[l]))
+                    let rho_f = if top {
+                        f.density[l]
                     } else {
-                        (
-                            0.5 * (f.density[l] + f.density[r]),
-                            f.pressure[r] - f.pressure[l],
-                        )
+                        0.5 * (f.density[l] + f.density[r])
                     };
+                    let dp_dx = f.pressure_gradient[a][face];
                     let u = ua[face];
                     let u_lo = ua[face - stride[a]];
                     let u_hi = if top { u } else { ua[face + stride[a]] };
@@ -461,22 +489,12 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
                         conv += ub * if ub > 0.0 { u - u_m } else { u_p - u } * inv_hb;
                     }
                     // eps cancels in -eps grad p / (eps rho) and eps mu lap u / (eps rho).
-                    let accel = -dp * inv_h / rho_f + g[a] + mu * lap / rho_f - conv;
+                    let accel = -dp_dx / rho_f + g[a] + mu * lap / rho_f - conv;
                     let u_star = u + dt * accel;
                     // Gas mass of the face control volume (the outlet's is the upper half cell).
                     let inertia = eps[face] * rho_f * if top { 0.5 * vol } else { vol };
                     let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
                     source[face] = -(beta[face] * u_new - bv[face]);
-                    if a == 1 {
-                        let mut b = DEBUG_BUDGET.lock().unwrap();
-                        b[0] += inertia * (u_new - u) / dt;
-                        b[1] += -inertia * dp * inv_h / rho_f;
-                        b[2] += inertia * g[a];
-                        b[3] += inertia * mu * lap / rho_f;
-                        b[4] += -inertia * conv;
-                        b[5] += source[face];
-                        b[6] += 1.0;
-                    }
                     new_u[face] = u_new;
                     umax = umax.max(u_new.abs());
                 }
@@ -539,17 +557,16 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
     f.mass_in += dt * area_y * inflow;
     f.mass_out += dt * area_y * outflow;
 
-    // 4: equation of state and pressure gradients.
+    // 4: equation of state. `pressure_gradient` keeps the gradient that acted in this step (the
+    // particles get the same one: see `drag`).
+    prescribed_pressure_gradient(f, g);
     for c in 0..nc {
         f.mass[c] += dt * dm[c];
         f.density[c] = f.mass[c] / f.porosity[c];
         f.pressure[c] = f.density[c] * c2;
     }
-    update_pressure_gradient(f, g);
     f.inlet_velocity = v_in;
     f.courant = dt * (c2.sqrt() + umax) * inverse_length(&grid);
     f.steps += 1;
     f.time += dt;
 }
-
-pub static DEBUG_BUDGET: std::sync::Mutex<[f64; 8]> = std::sync::Mutex::new([0.0; 8]);

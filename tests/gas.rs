@@ -338,7 +338,6 @@ fn small_bed(n: usize, v_g: f64) -> Case<'static> {
                 (name: "gas", every: 2, params: (cells: (5, 25, 1), inlet_velocity: {v_g:e})),
                 (name: "gravity"), (name: "integration")]"#
         ),
-        ..Default::default()
     }
 }
 
@@ -636,4 +635,34 @@ fn gas_field_vtk_is_a_rectilinear_grid_with_the_cell_data() {
         assert!(text.contains(name), "{name} missing");
     }
     assert!(!path.with_extension("vtk.tmp").exists());
+}
+
+#[test]
+fn coupled_run_resumed_from_saved_state_continues_bit_identically() {
+    // The gas field and the held particle forces are persisted: a run saved at step 1500 and
+    // rebuilt from its state reproduces the uninterrupted run exactly.
+    let dir = temp_dir();
+    let case = small_bed(300, 0.05);
+    let mut straight = case.build(dir.path());
+    for _ in 0..3000 {
+        straight.step();
+    }
+    let mut first = case.build(dir.path());
+    for _ in 0..1500 {
+        first.step();
+    }
+    let state = first.save_state().unwrap();
+    let mut resumed = case.build(dir.path());
+    resumed.load_state(&state).unwrap();
+    for _ in 0..1500 {
+        resumed.step();
+    }
+    assert!(
+        straight.particles() == resumed.particles(),
+        "particles differ after resuming"
+    );
+    assert!(
+        field(&straight) == field(&resumed),
+        "gas field differs after resuming"
+    );
 }

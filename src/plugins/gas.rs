@@ -102,9 +102,11 @@ impl SystemPlugin for GasParams {
     const STEP: StepSet = StepSet::GasUpdate;
     const DOC: &'static str = "Isothermal compressible volume-averaged gas (model A) on a staggered nx x ny (x nz) grid:\n\
         d(eps rho)/dt + div(eps rho u) = 0, eps rho Du/Dt = -eps grad p + eps mu lap u + eps rho g - F_pf/V, p = rho R T/M.\n\
-        Gas (coupling) step dt_f = every x dt in `substeps` explicit forward-backward acoustic sub-steps (every = 1:\n\
-        chosen from (dt_f/substeps) (c + max_gas_speed) sqrt(sum 1/h^2) <= cfl), drag implicit. Inlet at the base with superficial velocity v_g (mass flux rho v_g,\n\
-        constant or a piecewise-linear schedule), outlet at the top at p0, no-slip or free-slip side walls.";
+        Gas (coupling) step dt_f = every x dt in `substeps` explicit forward-backward acoustic sub-steps with the\n\
+        particles frozen (every = 1: chosen from (dt_f/substeps) (c + max_gas_speed) sqrt(sum 1/h^2) <= cfl; more\n\
+        sub-steps when the porosity field raises the acoustic bound), drag implicit. Inlet at the base with\n\
+        superficial velocity v_g (mass flux rho v_g, constant or a piecewise-linear schedule), outlet at the top at p0,\n\
+        no-slip or free-slip side walls.";
     const PARAMS: &'static [ParamDoc] = &[
         ParamDoc {
             name: "cells",
@@ -130,6 +132,11 @@ impl SystemPlugin for GasParams {
             name: "cfl",
             unit: "-",
             doc: "acoustic Courant number that sets the gas period when every = 1",
+        },
+        ParamDoc {
+            name: "substeps",
+            unit: "-",
+            doc: "acoustic sub-steps per gas (coupling) step, particles frozen during them",
         },
         ParamDoc {
             name: "max_gas_speed",
@@ -211,6 +218,9 @@ impl SystemPlugin for GasParams {
         });
         ctx.add_observable("bed_weight_pressure", bed_weight_pressure);
         ctx.add_observable("gas_mass", |w| w.resource::<GasField>().total_mass());
+        ctx.add_observable("gas_substeps", |w| {
+            w.resource::<GasField>().substeps_used as f64
+        });
         Ok(())
     }
 }

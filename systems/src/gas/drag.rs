@@ -12,10 +12,13 @@
 //!
 //! Coupling, at every gas step (see `solver`): beta_p is evaluated with the slip of the old gas
 //! velocity (Picard linearisation) and spread onto the velocity faces with the same weights w_pf
-//! that interpolate u to the particle; the gas solves its momentum with the drag implicit; then
-//! f_d = beta_p (u_new(x_p) - v_p) is recomputed from the new gas velocity, so that the sum of the
-//! particle drag equals minus the sum of the gas momentum sources to round-off. The forces are held
-//! and added to the particles on every DEM step until the next gas step.
+//! that interpolate u to the particle; the gas advances its sub-steps with the drag implicit
+//! (particles frozen); then f_d = beta_p (u(x_p) - v_p) and f_p = -V_p grad p(x_p) are evaluated
+//! with the sub-step averages of the face velocity and of the pressure gradient that acted on the
+//! gas. The drag being linear in u, the sum of the particle drag equals minus the (averaged) sum
+//! of the gas momentum sources to round-off; with the face porosity built from the same weights,
+//! the pressure forces on gas and particles add up exactly to -grad p. The forces are held and
+//! added to the particles on every DEM step until the next gas step.
 
 use super::field::{GasField, Nodes};
 use crate::parallel::CHUNK;

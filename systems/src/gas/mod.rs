@@ -8,11 +8,14 @@
 //!   gas (`di_felice_drag` system);
 //! - [`solver`]: the gas step (`gas` system).
 //!
-//! Multi-rate: the gas advances by dt_f = m dt every m DEM steps (m = `GasField::every`, chosen
-//! from the acoustic Courant condition or given). At those steps, in step order: the porosity is
-//! recomputed (phase `DragCoupling`), the gas steps with the drag implicit and the particle forces
-//! are recomputed from the new gas state (phase `GasUpdate`); on every DEM step the held forces
-//! are added to the particles (phase `DragCoupling`).
+//! Multi-rate: the gas (coupling) step dt_f = m dt runs every m DEM steps (m = `GasField::every`,
+//! chosen from the acoustic Courant condition or given) and advances the gas in `substeps`
+//! acoustic sub-steps (more when the porosity field needs them, see `solver::wave_factor`). At
+//! those steps, in step order: the porosity is recomputed (phase `DragCoupling`); the drag
+//! coefficients are spread onto the faces, the gas takes its sub-steps with the drag implicit and
+//! the particles frozen, and the particle forces are evaluated with the sub-step-averaged gas state
+//! (phase `GasUpdate`); on every DEM step the held forces are added to the particles (phase
+//! `DragCoupling`). Particles move by < 1e-5 of a cell during a gas step of the reference case.
 //!
 //! Gas cells are also entities ([`GasCell`] with [`Porosity`], [`GasVelocity`], [`Pressure`],
 //! [`GasDensity`], [`MomentumSource`]): a mirror of the field written by
@@ -205,7 +208,7 @@ pub fn porosity_system(
     mut field: ResMut<GasField>,
     timers: Option<ResMut<GasTimers>>,
 ) {
-    if clock.step % field.every != 0 {
+    if !clock.step.is_multiple_of(field.every) {
         return;
     }
     let start = std::time::Instant::now();
@@ -228,7 +231,7 @@ pub fn gas_system(
     mut field: ResMut<GasField>,
     timers: Option<ResMut<GasTimers>>,
 ) {
-    if clock.step % field.every != 0 {
+    if !clock.step.is_multiple_of(field.every) {
         return;
     }
     let start = std::time::Instant::now();

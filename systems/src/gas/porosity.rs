@@ -114,10 +114,10 @@ fn deposit_solid_k<const K: usize>(
             let w = grid.point_weights(p.position[i]);
             let nodes: Nodes<K> = grid.cell_nodes(&w);
             nodes.deposit(&mut d.cells, amount);
-            for a in 0..3 {
+            for (a, faces) in d.faces.iter_mut().enumerate() {
                 if active[a] {
                     let nodes: Nodes<K> = grid.face_nodes(a, &w);
-                    nodes.deposit(&mut d.faces[a], amount);
+                    nodes.deposit(faces, amount);
                 }
             }
         }

@@ -27,8 +27,8 @@
 //!
 //! One gas step of length dt_f (forward-backward):
 //!
-//! 1. predictor on every free face: u* = u + dt_f (-(dp/dx_a)/rho_f + g_a + mu lap u / rho_f
-//!    - u . grad u) with the pressure of the old step, first-order upwind convection (transverse
+//! 1. predictor on every free face: u* = u + dt_f (-(dp/dx_a)/rho_f + g_a + mu lap u / rho_f -
+//!    u . grad u) with the pressure of the old step, first-order upwind convection (transverse
 //!    velocity from the cell centres), tangential ghosts at the walls;
 //! 2. implicit drag: m_f V_f u_new = m_f V_f u* - dt_f (B u_new - B_v) (V_f = V, V/2 on the outlet
 //!    face), with B = sum_p w_pf beta_p and
@@ -154,7 +154,7 @@ impl GasParams {
                 self.cfl
             ));
         }
-        if !(self.max_gas_speed >= 0.0) {
+        if self.max_gas_speed.is_nan() || self.max_gas_speed < 0.0 {
             return Err(format!(
                 "max_gas_speed must be >= 0 [m/s], got {}",
                 self.max_gas_speed
@@ -164,7 +164,7 @@ impl GasParams {
             return Err("inlet_velocity must be finite".into());
         }
         for w in self.schedule.windows(2) {
-            if !(w[1].0 >= w[0].0) {
+            if w[1].0.is_nan() || w[1].0 < w[0].0 {
                 return Err(format!(
                     "schedule times must ascend, got {} after {}",
                     w[1].0, w[0].0
@@ -415,9 +415,9 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
         }
         let d = grid.face_dims(b);
         let stride = [1, d[0], d[0] * d[1]][b];
-        for c in 0..nc {
+        for (c, uc) in centre[b].iter_mut().enumerate() {
             let fc = grid.face(b, grid.coords(c));
-            centre[b][c] = 0.5 * (f.velocity[b][fc] + f.velocity[b][fc + stride]);
+            *uc = 0.5 * (f.velocity[b][fc] + f.velocity[b][fc + stride]);
         }
     }
 
@@ -560,8 +560,8 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
     // 4: equation of state. `pressure_gradient` keeps the gradient that acted in this step (the
     // particles get the same one: see `drag`).
     prescribed_pressure_gradient(f, g);
-    for c in 0..nc {
-        f.mass[c] += dt * dm[c];
+    for (c, dmc) in dm.iter().enumerate() {
+        f.mass[c] += dt * dmc;
         f.density[c] = f.mass[c] / f.porosity[c];
         f.pressure[c] = f.density[c] * c2;
     }

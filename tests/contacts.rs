@@ -205,3 +205,53 @@ fn free_fall_follows_the_parabola() {
     assert!((drop / (0.5 * 9.81 * t * t) - 1.0).abs() < 1e-5);
     assert!((sim.particles().velocity[0].y + 9.81 * t).abs() < 1e-9);
 }
+
+/// The quasi-2D bed runs the plane contact kernel, a 3D bed the space kernel. On a bed whose
+/// spheres all lie in one plane z = 0 with in-plane motion, the space kernel's extra terms are
+/// exact zeros, so both must give bit-identical trajectories (a falling, colliding heap of 120
+/// spheres, 20000 steps, with friction, damping and walls). Any difference in the two code paths
+/// beyond the dropped zeros shows up here.
+#[test]
+fn plane_and_space_kernels_agree_bit_for_bit_on_a_planar_bed() {
+    let mut rows = String::from(HEADER);
+    let mut seed = 12345u64;
+    let mut unit = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for k in 0..120u64 {
+        let (cx, cy) = ((k % 12) as f64, (k / 12) as f64);
+        let x = [
+            (1.5e-4 + cx * 1.4e-4 + 2e-5 * unit()),
+            1.5e-4 + cy * 1.3e-4 + 2e-5 * unit(),
+            0.0,
+        ];
+        rows += &row(k + 1, x, [0.5 * (unit() - 0.5), 0.5 * (unit() - 0.5), 0.0]);
+    }
+    let systems = r#"[(name: "neighbour_grid"), (name: "hertz_mindlin", params: (restitution: Some(0.7))), (name: "gravity"), (name: "integration")]"#;
+    let walls = "[(side: Left, material: \"wall\"), (side: Right, material: \"wall\"), (side: Bottom, material: \"wall\")]";
+    let state = |dimension: &str| {
+        let dir = temp_dir();
+        let case = Case {
+            dimension,
+            rows: &rows,
+            column: (1.9e-3, 4e-3, 1e-4),
+            walls,
+            systems,
+            ..Default::default()
+        };
+        let mut sim = case.build(dir.path());
+        for _ in 0..20000 {
+            sim.step();
+        }
+        let collisions = sim.world.resource::<ContactStats>().particle_collisions;
+        (sim.particles().clone(), collisions)
+    };
+    let (plane, c_plane) = state("Quasi2d");
+    let (space, c_space) = state("ThreeD");
+    assert!(c_plane > 100, "only {c_plane} collisions: the test proves little");
+    assert_eq!(c_plane, c_space);
+    assert_eq!(plane.position, space.position);
+    assert_eq!(plane.velocity, space.velocity);
+    assert_eq!(plane.angular_velocity, space.angular_velocity);
+}

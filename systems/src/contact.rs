@@ -13,12 +13,13 @@
 //! - contact area S = pi a^2 = pi R* delta, whose maximum per collision is kept for charging.
 
 use crate::neighbour::{NeighbourList, PairForce, PairHistory};
-use crate::parallel::{chunk_ranges, split_at_bounds};
+use crate::parallel::{CHUNK, chunk_ranges, split_at_bounds};
 use crate::state::*;
 use bevy_ecs::prelude::*;
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::ops::{Add, AddAssign, Mul, MulAssign, Neg, Sub};
 
 /// Parameters of the `hertz_mindlin` system.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -164,12 +165,122 @@ impl ContactModel {
 #[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct WallContactHistory(pub Vec<PairHistory>);
 
+/// The vector algebra of a contact: in space (`DVec3`, spins are vectors) or in the plane of a
+/// quasi-2D bed (`DVec2`, spins about z are scalars). One kernel serves both; on a planar bed the
+/// plane version gives bit-identical forces (every z term it drops is an exact zero) with about
+/// half the arithmetic.
+pub trait ContactSpace:
+    Copy
+    + Send
+    + Sync
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Neg<Output = Self>
+    + Mul<f64, Output = Self>
+    + MulAssign<f64>
+    + AddAssign
+{
+    /// Angular velocity or moment: `DVec3` in space, the z component in the plane.
+    type Spin: Copy + Add<Output = Self::Spin> + Mul<f64, Output = Self::Spin> + AddAssign;
+    const ZERO: Self;
+    const SPIN_ZERO: Self::Spin;
+    fn dot(self, other: Self) -> f64;
+    fn length_squared(self) -> f64;
+    /// w x n.
+    fn spin_cross(w: Self::Spin, n: Self) -> Self;
+    /// n x f.
+    fn moment(n: Self, f: Self) -> Self::Spin;
+    /// The components of a stored 3D vector this space uses.
+    fn from_space(v: DVec3) -> Self;
+    fn to_space(self) -> DVec3;
+    fn spin_from_space(w: DVec3) -> Self::Spin;
+    fn spin_to_space(w: Self::Spin) -> DVec3;
+}
+
+impl ContactSpace for DVec3 {
+    type Spin = DVec3;
+    const ZERO: Self = DVec3::ZERO;
+    const SPIN_ZERO: DVec3 = DVec3::ZERO;
+    #[inline(always)]
+    fn dot(self, other: Self) -> f64 {
+        DVec3::dot(self, other)
+    }
+    #[inline(always)]
+    fn length_squared(self) -> f64 {
+        DVec3::length_squared(self)
+    }
+    #[inline(always)]
+    fn spin_cross(w: DVec3, n: Self) -> Self {
+        w.cross(n)
+    }
+    #[inline(always)]
+    fn moment(n: Self, f: Self) -> DVec3 {
+        n.cross(f)
+    }
+    #[inline(always)]
+    fn from_space(v: DVec3) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn to_space(self) -> DVec3 {
+        self
+    }
+    #[inline(always)]
+    fn spin_from_space(w: DVec3) -> DVec3 {
+        w
+    }
+    #[inline(always)]
+    fn spin_to_space(w: DVec3) -> DVec3 {
+        w
+    }
+}
+
+impl ContactSpace for DVec2 {
+    type Spin = f64;
+    const ZERO: Self = DVec2::ZERO;
+    const SPIN_ZERO: f64 = 0.0;
+    #[inline(always)]
+    fn dot(self, other: Self) -> f64 {
+        DVec2::dot(self, other)
+    }
+    #[inline(always)]
+    fn length_squared(self) -> f64 {
+        DVec2::length_squared(self)
+    }
+    /// (w z) x n = w (-n_y, n_x).
+    #[inline(always)]
+    fn spin_cross(w: f64, n: Self) -> Self {
+        DVec2::new(-(w * n.y), w * n.x)
+    }
+    /// (n x f)_z = n_x f_y - n_y f_x.
+    #[inline(always)]
+    fn moment(n: Self, f: Self) -> f64 {
+        n.x * f.y - n.y * f.x
+    }
+    #[inline(always)]
+    fn from_space(v: DVec3) -> Self {
+        v.truncate()
+    }
+    #[inline(always)]
+    fn to_space(self) -> DVec3 {
+        self.extend(0.0)
+    }
+    #[inline(always)]
+    fn spin_from_space(w: DVec3) -> f64 {
+        w.z
+    }
+    #[inline(always)]
+    fn spin_to_space(w: f64) -> DVec3 {
+        DVec3::new(0.0, 0.0, w)
+    }
+}
+
 /// What one contact evaluation gives.
-pub struct ContactResult {
+pub struct ContactResult<V: ContactSpace> {
     /// Force on body i [N].
-    pub force: DVec3,
+    pub force: V,
     /// n x F [N] (torque on i is R_i n x F).
-    pub arm: DVec3,
+    pub arm: V::Spin,
     /// Contact area S = pi R* delta [m^2].
     pub area: f64,
 }
@@ -179,21 +290,21 @@ pub struct ContactResult {
 /// Updates the tangential spring in `spring`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub fn hertz_mindlin_force(
+pub fn hertz_mindlin_force<V: ContactSpace>(
     c: &ContactCoefficients,
     tangential_damping_ratio: f64,
     delta: f64,
-    n: DVec3,
+    n: V,
     r_star: f64,
     m_star: f64,
-    v_c: DVec3,
+    v_c: V,
     dt: f64,
-    spring: &mut DVec3,
-) -> ContactResult {
+    spring: &mut V,
+) -> ContactResult<V> {
     let a = (r_star * delta).sqrt();
     let k_n = 4.0 / 3.0 * c.e_star * a;
     let v_n = v_c.dot(n);
-    let v_t = v_c - v_n * n;
+    let v_t = v_c - n * v_n;
     let eta_n = if c.damping_alpha > 0.0 {
         c.damping_alpha * (m_star * k_n).sqrt()
     } else {
@@ -201,8 +312,8 @@ pub fn hertz_mindlin_force(
     };
     let f_n = k_n * delta - eta_n * v_n;
     let k_t = 8.0 * c.g_star * a;
-    let mut s = *spring - spring.dot(n) * n + (k_t * dt) * v_t;
-    let mut f_t = s + (tangential_damping_ratio * eta_n) * v_t;
+    let mut s = *spring - n * spring.dot(n) + v_t * (k_t * dt);
+    let mut f_t = s + v_t * (tangential_damping_ratio * eta_n);
     let cap = c.friction * f_n.max(0.0);
     let f_t2 = f_t.length_squared();
     if f_t2 > cap * cap {
@@ -210,10 +321,9 @@ pub fn hertz_mindlin_force(
         s = f_t;
     }
     *spring = s;
-    let force = f_t - f_n * n;
     ContactResult {
-        force,
-        arm: n.cross(f_t),
+        force: f_t - n * f_n,
+        arm: V::moment(n, f_t),
         area: std::f64::consts::PI * r_star * delta,
     }
 }
@@ -223,6 +333,8 @@ pub fn hertz_mindlin_force(
 struct ChunkTally {
     touching: u64,
     begun: u64,
+    wall_touching: u64,
+    wall_begun: u64,
     ended: Vec<ContactEnd>,
     gains: Vec<AreaGain>,
 }
@@ -238,9 +350,13 @@ impl ChunkTally {
         partner: Partner,
         record_gains: bool,
     ) {
-        self.touching += 1;
+        let (touching, begun) = match partner {
+            Partner::Particle(_) => (&mut self.touching, &mut self.begun),
+            Partner::Wall(_) => (&mut self.wall_touching, &mut self.wall_begun),
+        };
+        *touching += 1;
         if h.max_area == 0.0 {
-            self.begun += 1;
+            *begun += 1;
         }
         if area > h.max_area {
             if record_gains {
@@ -271,11 +387,13 @@ impl ChunkTally {
 }
 
 /// System: particle-particle and particle-wall contact forces, added to the particle forces and
-/// torques, with contact counters and (when asked for) contact events.
+/// torques, with contact counters and (when asked for) contact events. A quasi-2D bed runs the
+/// plane kernel, a 3D bed the space kernel.
 #[allow(clippy::too_many_arguments)]
 pub fn hertz_mindlin(
     model: Res<ContactModel>,
     clock: Res<Clock>,
+    column: Res<Column>,
     walls: Res<Walls>,
     mut list: ResMut<NeighbourList>,
     mut wall_history: ResMut<WallContactHistory>,
@@ -283,29 +401,58 @@ pub fn hertz_mindlin(
     mut events: ResMut<ContactEvents>,
     mut stats: ResMut<ContactStats>,
 ) {
-    let p = &mut *particles;
+    let args = (
+        &*model,
+        clock.dt,
+        &*walls,
+        &mut *list,
+        &mut *wall_history,
+        &mut *particles,
+        &mut *events,
+        &mut *stats,
+    );
+    match column.dimension {
+        Dimension::Quasi2d { .. } => contact_forces::<DVec2>(args),
+        Dimension::ThreeD => contact_forces::<DVec3>(args),
+    }
+}
+
+type ContactArgs<'a> = (
+    &'a ContactModel,
+    f64,
+    &'a Walls,
+    &'a mut NeighbourList,
+    &'a mut WallContactHistory,
+    &'a mut Particles,
+    &'a mut ContactEvents,
+    &'a mut ContactStats,
+);
+
+/// The two passes of [`hertz_mindlin`] in the space `V`.
+fn contact_forces<V: ContactSpace>(
+    (model, dt, walls, list, wall_history, p, events, stats): ContactArgs,
+) {
     let n = p.len();
     let nw = walls.walls.len();
     if wall_history.0.len() != n * nw {
         wall_history.0 = vec![PairHistory::default(); n * nw];
     }
-    let (dt, ratio, ns) = (
-        clock.dt,
-        model.tangential_damping_ratio,
-        model.species_count,
-    );
+    let (ratio, ns) = (model.tangential_damping_ratio, model.species_count);
     let (record_ends, record_gains) = (events.record_ends, events.record_area_gains);
     events.ended.clear();
     events.area_gains.clear();
 
-    // Pass 1: pair forces, one slot per list entry, rows in fixed chunks.
+    // Pass 1, rows in fixed chunks: for each particle i, the pairs (i, j > i) of its row and its
+    // wall contacts. The sum on i goes straight to its force and torque; the pair force on j
+    // (minus the force on i, same arm) waits in the pair's slot for pass 2.
     let ranges = chunk_ranges(n);
-    let list = &mut *list;
-    let bounds: Vec<usize> = ranges
+    let pair_bounds: Vec<usize> = ranges
         .iter()
         .map(|r| list.row_start[r.start] as usize)
         .chain([list.partner.len()])
         .collect();
+    let particle_bounds: Vec<usize> = ranges.iter().map(|r| r.start).chain([n]).collect();
+    let wall_bounds: Vec<usize> = particle_bounds.iter().map(|b| b * nw).collect();
     let (row_start, partner, reduced) = (&list.row_start, &list.partner, &list.reduced);
     let (pos, vel, omega, radius, mass, species) = (
         &p.position,
@@ -315,22 +462,34 @@ pub fn hertz_mindlin(
         &p.mass,
         &p.species,
     );
-    let pair_tallies: Vec<ChunkTally> = split_at_bounds(&mut list.history, &bounds)
+    let walls = &walls.walls;
+    let tallies: Vec<ChunkTally> = split_at_bounds(&mut list.history, &pair_bounds)
         .into_iter()
-        .zip(split_at_bounds(&mut list.pair_force, &bounds))
-        .zip(ranges.clone())
+        .zip(split_at_bounds(&mut list.pair_force, &pair_bounds))
+        .zip(split_at_bounds(&mut p.force, &particle_bounds))
+        .zip(split_at_bounds(&mut p.torque, &particle_bounds))
+        .zip(split_at_bounds(&mut wall_history.0, &wall_bounds))
+        .zip(ranges)
         .collect::<Vec<_>>()
         .into_par_iter()
-        .map(|((hist, forces), rows)| {
+        .map(|(((((hist, pair_out), force), torque), whist), rows)| {
             let mut tally = ChunkTally::default();
-            let base = row_start[rows.start] as usize;
+            let (pair_base, base) = (row_start[rows.start] as usize, rows.start);
             for i in rows {
-                let (xi, vi, wi, ri) = (pos[i], vel[i], omega[i], radius[i]);
-                let row_coeffs = &model.pair[species[i] as usize * ns..];
-                for k in row_start[i] as usize..row_start[i + 1] as usize {
-                    let j = partner[k] as usize;
-                    let (h, out) = (&mut hist[k - base], &mut forces[k - base]);
-                    let d = pos[j] - xi;
+                let (xi, vi, ri) = (V::from_space(pos[i]), V::from_space(vel[i]), radius[i]);
+                let spin_i = V::spin_from_space(omega[i]) * ri;
+                let row_coeffs =
+                    &model.pair[species[i] as usize * ns..(species[i] as usize + 1) * ns];
+                let row = row_start[i] as usize - pair_base..row_start[i + 1] as usize - pair_base;
+                let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
+                for (((&j, h), out), rm) in partner[pair_base..][row.clone()]
+                    .iter()
+                    .zip(&mut hist[row.clone()])
+                    .zip(&mut pair_out[row.clone()])
+                    .zip(&reduced[pair_base..][row])
+                {
+                    let j = j as usize;
+                    let d = V::from_space(pos[j]) - xi;
                     let dist2 = d.length_squared();
                     let rj = radius[j];
                     let rsum = ri + rj;
@@ -341,11 +500,11 @@ pub fn hertz_mindlin(
                     }
                     let dist = dist2.sqrt();
                     let nrm = d * (1.0 / dist);
-                    let v_c = vel[j] - vi - (ri * wi + rj * omega[j]).cross(nrm);
-                    let rm = &reduced[k];
-                    let c = &row_coeffs[species[j] as usize];
+                    let spin = spin_i + V::spin_from_space(omega[j]) * rj;
+                    let v_c = V::from_space(vel[j]) - vi - V::spin_cross(spin, nrm);
+                    let mut spring = V::from_space(h.tangential_force);
                     let res = hertz_mindlin_force(
-                        c,
+                        &row_coeffs[species[j] as usize],
                         ratio,
                         rsum - dist,
                         nrm,
@@ -353,60 +512,29 @@ pub fn hertz_mindlin(
                         rm.mass,
                         v_c,
                         dt,
-                        &mut h.tangential_force,
+                        &mut spring,
                     );
+                    h.tangential_force = spring.to_space();
                     tally.touch(h, res.area, i, Partner::Particle(j as u32), record_gains);
+                    f += res.force;
+                    arm += res.arm;
                     *out = PairForce {
-                        force: res.force,
-                        arm: res.arm,
+                        force: res.force.to_space(),
+                        arm: V::spin_to_space(res.arm),
                     };
                 }
-            }
-            tally
-        })
-        .collect();
-
-    // Pass 2: per particle, gather the pair forces in list order and add the wall contacts.
-    let (column_start, column_pair, pair_force) =
-        (&list.column_start, &list.column_pair, &list.pair_force);
-    let particle_bounds: Vec<usize> = ranges.iter().map(|r| r.start).chain([n]).collect();
-    let wall_bounds: Vec<usize> = particle_bounds.iter().map(|b| b * nw).collect();
-    let walls = &walls.walls;
-    let wall_tallies: Vec<ChunkTally> = split_at_bounds(&mut p.force, &particle_bounds)
-        .into_iter()
-        .zip(split_at_bounds(&mut p.torque, &particle_bounds))
-        .zip(split_at_bounds(&mut wall_history.0, &wall_bounds))
-        .zip(ranges)
-        .collect::<Vec<_>>()
-        .into_par_iter()
-        .map(|(((force, torque), whist), rows)| {
-            let mut tally = ChunkTally::default();
-            let base = rows.start;
-            for i in rows {
-                let mut f = DVec3::ZERO;
-                let mut arm = DVec3::ZERO;
-                for pf in &pair_force[row_start[i] as usize..row_start[i + 1] as usize] {
-                    f += pf.force;
-                    arm += pf.arm;
-                }
-                for &k in &column_pair[column_start[i] as usize..column_start[i + 1] as usize] {
-                    let pf = &pair_force[k as usize];
-                    f -= pf.force;
-                    arm += pf.arm;
-                }
-                let (xi, ri) = (pos[i], radius[i]);
                 let slots = &mut whist[(i - base) * nw..(i - base + 1) * nw];
                 for (w, (wall, h)) in walls.iter().zip(slots).enumerate() {
-                    let delta = ri - wall.distance(xi);
+                    let delta = ri - wall.distance(pos[i]);
                     if delta <= 0.0 {
                         tally.separate(h, i, Partner::Wall(w as u16), record_ends);
                         continue;
                     }
-                    let nrm = -wall.normal;
-                    let v_c = -(vel[i] + ri * omega[i].cross(nrm));
-                    let c = &model.wall[species[i] as usize * nw + w];
+                    let nrm = -V::from_space(wall.normal);
+                    let v_c = -(vi + V::spin_cross(V::spin_from_space(omega[i]) * ri, nrm));
+                    let mut spring = V::from_space(h.tangential_force);
                     let res = hertz_mindlin_force(
-                        c,
+                        &model.wall[species[i] as usize * nw + w],
                         ratio,
                         delta,
                         nrm,
@@ -414,30 +542,49 @@ pub fn hertz_mindlin(
                         mass[i],
                         v_c,
                         dt,
-                        &mut h.tangential_force,
+                        &mut spring,
                     );
+                    h.tangential_force = spring.to_space();
                     tally.touch(h, res.area, i, Partner::Wall(w as u16), record_gains);
                     f += res.force;
                     arm += res.arm;
                 }
-                force[i - base] += f;
-                torque[i - base] += ri * arm;
+                force[i - base] += f.to_space();
+                torque[i - base] += V::spin_to_space(arm * ri);
             }
             tally
         })
         .collect();
 
+    // Pass 2: per particle j, the forces of the pairs in which it is the second member, in list
+    // order (the same order on any thread count).
+    let (column_start, column_pair, pair_force) =
+        (&list.column_start, &list.column_pair, &list.pair_force);
+    p.force
+        .par_chunks_mut(CHUNK)
+        .zip(p.torque.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(c, (force, torque))| {
+            for (k, (f_j, t_j)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
+                let j = c * CHUNK + k;
+                let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
+                for &slot in &column_pair[column_start[j] as usize..column_start[j + 1] as usize] {
+                    let pf = &pair_force[slot as usize];
+                    f += V::from_space(pf.force);
+                    arm += V::spin_from_space(pf.arm);
+                }
+                *f_j -= f.to_space();
+                *t_j += V::spin_to_space(arm * radius[j]);
+            }
+        });
+
     stats.particle_contacts = 0;
     stats.wall_contacts = 0;
-    for t in pair_tallies {
+    for t in tallies {
         stats.particle_contacts += t.touching;
         stats.particle_collisions += t.begun;
-        events.ended.extend(t.ended);
-        events.area_gains.extend(t.gains);
-    }
-    for t in wall_tallies {
-        stats.wall_contacts += t.touching;
-        stats.wall_collisions += t.begun;
+        stats.wall_contacts += t.wall_touching;
+        stats.wall_collisions += t.wall_begun;
         events.ended.extend(t.ended);
         events.area_gains.extend(t.gains);
     }

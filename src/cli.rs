@@ -67,7 +67,9 @@ enum Command {
     /// List every registered system with its parameters, defaults and units.
     Systems,
     /// Time a scenario's step loop (no outputs) and print
-    /// `bench=NAME threads=T particle_steps_per_s=X`.
+    /// `bench=NAME threads=T particle_steps_per_s=X`, then
+    /// `bench=NAME threads=T projected_hours=H duration_s=D steps=N`: the wall time of the
+    /// scenario's whole duration D (N steps) at the measured rate.
     Bench {
         file: PathBuf,
         /// Timed steps.
@@ -225,9 +227,13 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             });
             let n = sim.particles().len() as f64;
             let rate = steps as f64 * n / seconds;
+            let name = &loaded.scenario.name;
+            println!("bench={name} threads={threads} particle_steps_per_s={rate:.4e}");
+            let duration = loaded.scenario.duration;
+            let total_steps = (duration / sim.clock().dt).ceil();
             println!(
-                "bench={} threads={threads} particle_steps_per_s={rate:.4e}",
-                loaded.scenario.name
+                "bench={name} threads={threads} projected_hours={:.3} duration_s={duration} steps={total_steps:.3e}",
+                total_steps * n / rate / 3600.0
             );
             let list = sim
                 .world

@@ -216,7 +216,9 @@ fn plane_and_space_kernels_agree_bit_for_bit_on_a_planar_bed() {
     let mut rows = String::from(HEADER);
     let mut seed = 12345u64;
     let mut unit = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (seed >> 11) as f64 / (1u64 << 53) as f64
     };
     for k in 0..120u64 {
@@ -249,7 +251,10 @@ fn plane_and_space_kernels_agree_bit_for_bit_on_a_planar_bed() {
     };
     let (plane, c_plane) = state("Quasi2d");
     let (space, c_space) = state("ThreeD");
-    assert!(c_plane > 100, "only {c_plane} collisions: the test proves little");
+    assert!(
+        c_plane > 100,
+        "only {c_plane} collisions: the test proves little"
+    );
     assert_eq!(c_plane, c_space);
     assert_eq!(plane.position, space.position);
     assert_eq!(plane.velocity, space.velocity);

@@ -3,7 +3,11 @@
 //!
 //! - `scenario.ron`: the resolved scenario (after `--set` and `--until`);
 //! - `timeseries.csv`: one row per diagnostics sample, SI units (columns in README.md);
-//! - `snapshots/particles_<STEP>.vtk` (ParaView) and `.csv`, `snapshots/index.csv` (`step,time,file`);
+//! - `snapshots/particles_<STEP>.vtk` (ParaView) and `.csv`, `snapshots/index.csv` (`step,time,file`),
+//!   `snapshots/particles.vtk.series` (ParaView file series with the times);
+//! - with the gas: `snapshots/gas_<STEP>.vtk` beside each particle snapshot and
+//!   `snapshots/gas.vtk.series` (written by the `gas` plug-in, [`crate::plugins::gas`]);
+//! - with charging: `maps/charge_density_<STEP>.csv` and `maps/index.csv` ([`write_charge_maps`]);
 //! - `final_state.csv`: the particles at the end, readable by `particles: Csv(path: ...)`;
 //! - `checkpoint.bin`: the whole state, for `triboflow resume`.
 
@@ -279,23 +283,50 @@ pub fn write_charge_maps(world: &bevy_ecs::world::World, run_dir: &Path, step: u
     )
 }
 
-/// Writes `dir/index.csv` (`step,time,file`) listing the files `<prefix><STEP>.csv` of `dir`.
-pub fn write_step_index(dir: &Path, prefix: &str, dt: f64) -> Result<()> {
-    let mut steps: Vec<u64> = std::fs::read_dir(dir)?
+/// The steps of the files `<prefix><STEP><suffix>` in `dir`, sorted.
+fn steps_of(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>> {
+    let mut steps: Vec<u64> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
         .filter_map(|e| {
             e.ok()?
                 .file_name()
                 .to_str()?
                 .strip_prefix(prefix)?
-                .strip_suffix(".csv")?
+                .strip_suffix(suffix)?
                 .parse()
                 .ok()
         })
         .collect();
     steps.sort_unstable();
+    Ok(steps)
+}
+
+/// Writes `dir/index.csv` (`step,time,file`) listing the files `<prefix><STEP>.csv` of `dir`.
+pub fn write_step_index(dir: &Path, prefix: &str, dt: f64) -> Result<()> {
     let mut index = String::from("step,time,file\n");
-    for s in steps {
+    for s in steps_of(dir, prefix, ".csv")? {
         index += &format!("{s},{:e},{prefix}{s:010}.csv\n", s as f64 * dt);
     }
     write_atomic(&dir.join("index.csv"), index.as_bytes())
+}
+
+/// Writes the ParaView file-series file `dir/<stem>.vtk.series` (JSON, `file-series-version`
+/// 1.0) listing the files `<stem>_<STEP>.vtk` of `dir` with their times [s]: opening it in
+/// ParaView loads the files as one time series at the simulated times.
+pub fn write_vtk_series(dir: &Path, stem: &str, dt: f64) -> Result<()> {
+    let prefix = format!("{stem}_");
+    let files: Vec<String> = steps_of(dir, &prefix, ".vtk")?
+        .into_iter()
+        .map(|s| {
+            format!(
+                "    {{ \"name\": \"{prefix}{s:010}.vtk\", \"time\": {:e} }}",
+                s as f64 * dt
+            )
+        })
+        .collect();
+    let text = format!(
+        "{{\n  \"file-series-version\": \"1.0\",\n  \"files\": [\n{}\n  ]\n}}\n",
+        files.join(",\n")
+    );
+    write_atomic(&dir.join(format!("{stem}.vtk.series")), text.as_bytes())
 }

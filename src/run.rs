@@ -72,7 +72,8 @@ impl RunDir {
         Checkpoint::new(sim.scenario.to_ron(), sim.clock().step, sim.save_state()?)
             .write(&self.file("checkpoint.bin"))
     }
-    /// Particle snapshot (VTK + CSV) and the snapshot index.
+    /// Particle snapshot (VTK + CSV), the snapshot index and file series, then the plug-ins'
+    /// snapshot writers (gas field, charge maps).
     fn write_snapshot(&self, sim: &Simulation) -> Result<()> {
         let clock = sim.clock();
         let name = format!("particles_{:010}", clock.step);
@@ -87,6 +88,7 @@ impl RunDir {
             particles_csv(p, sim.world.resource::<SpeciesTable>()).as_bytes(),
         )?;
         crate::output::write_step_index(&dir, "particles_", clock.dt)?;
+        crate::output::write_vtk_series(&dir, "particles", clock.dt)?;
         for writer in &sim.world.resource::<crate::simulation::SnapshotWriters>().0 {
             writer(&sim.world, &self.0, clock.step)?;
         }

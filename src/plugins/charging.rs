@@ -1,6 +1,8 @@
 //! Contact electrification and electrostatics: `condenser_charging`, `coulomb_cutoff`,
 //! `image_force` (SPEC sections 3 and 4; kernels in `triboflow_systems::charging` and
-//! `triboflow_systems::electrostatics`), their observables, `initial_charge`, and the
+//! `triboflow_systems::electrostatics`), their observables, the charge density maps
+//! (`condenser_charging` registers [`crate::output::write_charge_maps`] as a snapshot writer:
+//! `maps/charge_density_<STEP>.csv` beside every particle snapshot), `initial_charge`, and the
 //! multi-rate error study of docs/charging.md.
 
 use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
@@ -99,6 +101,8 @@ impl SystemPlugin for CondenserCharging {
         ctx.persist::<ChargeLedger>("charge_ledger");
         ctx.add_system(condenser_charging);
         add_charge_observables(ctx, self.breakdown || self.relaxation_time.is_some());
+        // Charge density maps beside every particle snapshot (SPEC section 7).
+        ctx.add_snapshot_writer(crate::output::write_charge_maps);
         Ok(())
     }
 }

@@ -202,6 +202,7 @@ impl SystemPlugin for GasParams {
         ctx.add_system_each_step(gas_system);
         spawn_gas_cells(ctx.world);
         ctx.add_mirror_sync(sync_gas_components);
+        ctx.add_snapshot_writer(write_gas_snapshot);
         ctx.add_observable("pressure_drop", |w| {
             w.resource::<GasField>().pressure_drop()
         });
@@ -236,9 +237,15 @@ pub fn bed_weight_pressure(w: &World) -> f64 {
 
 /// Writes the gas field as a legacy ASCII VTK RECTILINEAR_GRID with CELL_DATA `pressure` [Pa],
 /// `gas_velocity` [m/s] (cell-centred interstitial), `porosity`, `gas_density` [kg/m^3] and
-/// `momentum_source` [N]; to `path.tmp`, then renamed to `path`. Quasi-2D grids span
-/// z in [-D/2, D/2] around the particle plane.
-pub fn write_gas_vtk(field: &GasField, column: &Column, path: &Path) -> std::io::Result<()> {
+/// `momentum_source` [N], atomically (to `path.tmp`, then renamed to `path`; see
+/// [`crate::output::write_atomic`]). Quasi-2D grids span z in [-D/2, D/2] around the particle
+/// plane.
+pub fn write_gas_vtk(field: &GasField, column: &Column, path: &Path) -> Result<()> {
+    crate::output::write_atomic(path, gas_vtk(field, column).as_bytes())
+}
+
+/// The text of [`write_gas_vtk`].
+pub fn gas_vtk(field: &GasField, column: &Column) -> String {
     let g = &field.grid;
     let nc = g.cells();
     let mut s = String::with_capacity(nc * 160 + 1024);
@@ -281,9 +288,23 @@ pub fn write_gas_vtk(field: &GasField, column: &Column, path: &Path) -> std::io:
             let _ = writeln!(s, "{:e} {:e} {:e}", v.x, v.y, v.z);
         }
     }
-    let tmp = path.with_extension("vtk.tmp");
-    std::fs::write(&tmp, s)?;
-    std::fs::rename(&tmp, path)
+    s
+}
+
+/// Snapshot writer of the `gas` system (registered at install, called at every particle
+/// snapshot): `RUN_DIR/snapshots/gas_<STEP>.vtk` ([`write_gas_vtk`]) beside
+/// `particles_<STEP>.vtk`, and the ParaView file series `snapshots/gas.vtk.series`. The field is
+/// the state after the last gas step (the VTK title gives its time); the snapshot of step 0,
+/// written before the first gas step, shows the initial uniform p0 and porosity 1.
+pub fn write_gas_snapshot(world: &World, run_dir: &Path, step: u64) -> Result<()> {
+    let dir = run_dir.join("snapshots");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    write_gas_vtk(
+        world.resource::<GasField>(),
+        world.resource::<Column>(),
+        &dir.join(format!("gas_{step:010}.vtk")),
+    )?;
+    crate::output::write_vtk_series(&dir, "gas", world.resource::<Clock>().dt)
 }
 
 /// One window of the minimum-fluidization curve.

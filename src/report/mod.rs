@@ -8,10 +8,10 @@
 mod data;
 mod plot;
 
+use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use data::{Frame, TimeSeries};
 use plotters::style::RGBColor;
-use std::ffi::OsString;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -356,14 +356,4 @@ fn when(frame: &Frame) -> String {
 fn trimmed_time(t: f64) -> String {
     let s = format!("{t:.6}");
     s.trim_end_matches('0').trim_end_matches('.').to_string()
-}
-
-/// Writes `bytes` to `path` atomically: to `path.tmp` first, then renamed over `path`.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut tmp = OsString::from(path.as_os_str());
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
 }

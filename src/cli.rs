@@ -1,4 +1,4 @@
-//! The command line: `triboflow run | check | resume | systems | report`.
+//! The command line: `triboflow run | check | resume | systems | bench | study | report | umf`.
 
 use crate as triboflow;
 use crate::registry::Registry;
@@ -112,6 +112,9 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         times: Option<Vec<f64>>,
     },
+    /// Minimum fluidization velocity of a gas-ramp run (e.g. scenarios/pei2016/umf_ramp.ron):
+    /// writes RUN_DIR/umf.csv and RUN_DIR/umf.png and prints U_mf of both legs.
+    Umf { run_dir: PathBuf },
 }
 
 /// Entry point of the `triboflow` binary; a user's crate calls it with its own registry.
@@ -286,7 +289,40 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             println!("{summary:?}");
             Ok(())
         }
+        Command::Umf { run_dir } => {
+            print!("{}", umf(&run_dir)?);
+            Ok(())
+        }
     }
+}
+
+/// `triboflow umf RUN_DIR`: runs [`triboflow::plugins::gas::umf_curve`] on the run directory
+/// (writing `umf.csv` and `umf.png` into it) and returns the text printed: U_mf and packed-bed
+/// slope of the increasing and decreasing legs, and the plateau. Errors name the missing run
+/// directory, `timeseries.csv` or column.
+pub fn umf(run_dir: &Path) -> Result<String> {
+    if !run_dir.is_dir() {
+        bail!("run directory {} does not exist", run_dir.display());
+    }
+    let curve = triboflow::plugins::gas::umf_curve(run_dir)?;
+    let leg = |u: Option<f64>, k: Option<f64>| match (u, k) {
+        (Some(u), Some(k)) => format!(
+            "{:.4} mm/s (packed-bed slope {:.4} Pa/(mm/s))",
+            u * 1e3,
+            k * 1e-3
+        ),
+        _ => "not found (fewer than two packed-bed windows on this leg)".to_string(),
+    };
+    Ok(format!(
+        "U_mf increasing v_g: {}\nU_mf decreasing v_g: {}\nplateau: {:.4} Pa (bed weight/area {:.4} Pa + gas head {:.4} Pa)\nwrote {} and {}\n",
+        leg(curve.u_mf_up, curve.slope_up),
+        leg(curve.u_mf_down, curve.slope_down),
+        curve.plateau,
+        curve.weight_pressure,
+        curve.head,
+        run_dir.join("umf.csv").display(),
+        run_dir.join("umf.png").display(),
+    ))
 }
 
 /// Rebuilds the simulation of a run directory from its checkpoint.

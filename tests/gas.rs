@@ -574,14 +574,15 @@ fn single_sphere_settles_at_its_di_felice_terminal_velocity() {
 // ---------------------------------------------------------------------------------------------
 // Minimum-fluidization analysis.
 
-#[test]
-fn umf_analysis_recovers_the_intersection_of_packed_bed_line_and_plateau() {
-    // A synthetic ramp 0 -> 16 -> 0 mm/s: dp = head + k v below U_mf = 6 mm/s, the plateau
-    // W/A + head above, with a +-0.2 Pa wiggle; the analysis must give U_mf to within the bin
-    // width (0.64 mm/s) and the files.
-    let dir = temp_dir();
-    let (head, weight, u_mf) = (0.37, 48.1, 6e-3);
-    let k = weight / u_mf;
+/// Synthetic ramp 0 -> 16 -> 0 mm/s (20 ms at rest, 0.4 s up, 50 ms held, 0.4 s down, 30 ms at
+/// rest; a sample every ms): dp = head + k v below U_MF, the plateau W/A + head above, plus a
+/// +-0.2 Pa wiggle. Written as `dir/timeseries.csv`.
+const UMF_HEAD: f64 = 0.37;
+const UMF_WEIGHT: f64 = 48.1;
+const UMF_BREAK: f64 = 6e-3;
+
+fn write_synthetic_ramp(dir: &Path) {
+    let k = UMF_WEIGHT / UMF_BREAK;
     let mut csv = String::from("time,inlet_velocity,pressure_drop,bed_weight_pressure\n");
     for s in 0..=900 {
         let t = s as f64 * 1e-3;
@@ -596,23 +597,112 @@ fn umf_analysis_recovers_the_intersection_of_packed_bed_line_and_plateau() {
         } else {
             0.0
         };
-        let dp = head + (k * v).min(weight) + 0.2 * (s as f64 * 0.7).sin();
-        csv += &format!("{t:e},{v:e},{dp:e},{weight:e}\n");
+        let dp = UMF_HEAD + (k * v).min(UMF_WEIGHT) + 0.2 * (s as f64 * 0.7).sin();
+        csv += &format!("{t:e},{v:e},{dp:e},{UMF_WEIGHT:e}\n");
     }
-    std::fs::write(dir.path().join("timeseries.csv"), csv).unwrap();
+    std::fs::write(dir.join("timeseries.csv"), csv).unwrap();
+}
+
+#[test]
+fn umf_analysis_recovers_the_intersection_of_packed_bed_line_and_plateau() {
+    // The analysis must give U_mf to within the bin width (0.64 mm/s) and the files.
+    let dir = temp_dir();
+    write_synthetic_ramp(dir.path());
     let curve = triboflow::plugins::gas::umf_curve(dir.path()).unwrap();
     eprintln!(
         "umf analysis: up {:?}, down {:?}, head {}, plateau {}",
         curve.u_mf_up, curve.u_mf_down, curve.head, curve.plateau
     );
     for u in [curve.u_mf_up.unwrap(), curve.u_mf_down.unwrap()] {
-        assert!((u - u_mf).abs() < 0.64e-3, "U_mf {u}");
+        assert!((u - UMF_BREAK).abs() < 0.64e-3, "U_mf {u}");
     }
-    assert!((curve.head - head).abs() < 0.2);
+    assert!((curve.head - UMF_HEAD).abs() < 0.2);
     assert!(dir.path().join("umf.csv").exists() && dir.path().join("umf.png").exists());
     let text = std::fs::read_to_string(dir.path().join("umf.csv")).unwrap();
     assert!(text.starts_with("inlet_velocity,pressure_drop,direction,samples"));
     assert!(text.contains(",up,") && text.contains(",down,"));
+}
+
+/// Runs the `triboflow` binary with `args`: (success, stdout, stderr).
+fn triboflow_cli(args: &[&std::ffi::OsStr]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_triboflow"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn umf_command_writes_the_curve_and_prints_the_synthetic_break() {
+    // `triboflow umf RUN_DIR` on the synthetic ramp. Tolerance: the wiggle (|dp error| <= 0.2
+    // Pa in every window) and the head estimate (a mean of the wiggle, also <= 0.2 Pa) shift the
+    // fitted slope k = sum v (dp - head) / sum v^2 by at most 0.4 Pa sum v / sum v^2. Over the
+    // packed-bed windows (v up to 0.7 U_mf = 4.2 mm/s, uniformly spread) sum v / sum v^2 =
+    // mean v / mean v^2 ~ 2.1 mm/s / 5.9 (mm/s)^2 = 0.36 s/mm, so |dk| <= 0.14 Pa/(mm/s) =
+    // 1.8 % of k = 8.02 Pa/(mm/s), and U_mf = W/k moves by at most 1.8 % = 0.11 mm/s: allowed
+    // 0.12 mm/s (2 %), well inside the 0.64 mm/s window width.
+    let dir = temp_dir();
+    write_synthetic_ramp(dir.path());
+    let (ok, stdout, stderr) = triboflow_cli(&["umf".as_ref(), dir.path().as_os_str()]);
+    assert!(ok, "triboflow umf failed: {stderr}");
+    eprintln!("{stdout}");
+    let mm_per_s = |prefix: &str| -> f64 {
+        let line = stdout
+            .lines()
+            .find_map(|l| l.strip_prefix(prefix))
+            .unwrap_or_else(|| panic!("no `{prefix}` in {stdout}"));
+        line.split_whitespace().next().unwrap().parse().unwrap()
+    };
+    for leg in ["U_mf increasing v_g: ", "U_mf decreasing v_g: "] {
+        let u = mm_per_s(leg) * 1e-3;
+        assert!(
+            (u - UMF_BREAK).abs() < 0.02 * UMF_BREAK,
+            "{leg}{u} m/s, synthetic break {UMF_BREAK} m/s"
+        );
+    }
+    assert!(stdout.contains("plateau: "));
+    // The printed figures are those of the library function, and the files are there.
+    let curve = triboflow::plugins::gas::umf_curve(dir.path()).unwrap();
+    assert!((mm_per_s("U_mf increasing v_g: ") - curve.u_mf_up.unwrap() * 1e3).abs() < 1e-4);
+    assert_eq!(
+        triboflow::cli::umf(dir.path()).unwrap(),
+        stdout,
+        "the binary prints triboflow::cli::umf"
+    );
+    let rows = std::fs::read_to_string(dir.path().join("umf.csv")).unwrap();
+    assert!(rows.lines().count() > 20, "{rows}");
+    assert!(dir.path().join("umf.png").exists());
+}
+
+#[test]
+fn umf_command_names_a_missing_run_directory_timeseries_or_column() {
+    let dir = temp_dir();
+    let missing = dir.path().join("no_such_run");
+    let (ok, _, stderr) = triboflow_cli(&["umf".as_ref(), missing.as_os_str()]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("run directory") && stderr.contains("does not exist"),
+        "{stderr}"
+    );
+    let err = format!("{:#}", triboflow::cli::umf(dir.path()).unwrap_err());
+    assert!(err.contains("has no timeseries.csv"), "{err}");
+    // A run without the gas: no `inlet_velocity` column.
+    std::fs::write(
+        dir.path().join("timeseries.csv"),
+        "time,kinetic_energy\n0,0\n1e-3,0\n",
+    )
+    .unwrap();
+    let (ok, _, stderr) = triboflow_cli(&["umf".as_ref(), dir.path().as_os_str()]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("no column `inlet_velocity`") && stderr.contains("`gas` system"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("umf.csv").exists());
 }
 
 #[test]

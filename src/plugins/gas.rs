@@ -346,6 +346,15 @@ pub struct UmfCurve {
 /// dp = bed weight/area + head. Writes `RUN_DIR/umf.csv` and `RUN_DIR/umf.png`.
 pub fn umf_curve(run_dir: &Path) -> Result<UmfCurve> {
     let path = run_dir.join("timeseries.csv");
+    if !run_dir.is_dir() {
+        bail!("run directory {} does not exist", run_dir.display());
+    }
+    if !path.is_file() {
+        bail!(
+            "{} has no timeseries.csv: not a run directory, or the run has not written a sample yet",
+            run_dir.display()
+        );
+    }
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines().filter(|l| !l.trim().is_empty());
@@ -356,10 +365,14 @@ pub fn umf_curve(run_dir: &Path) -> Result<UmfCurve> {
         .map(str::trim)
         .collect();
     let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("{}: no column `{name}`", path.display()))
+        header.iter().position(|h| *h == name).with_context(|| {
+            format!(
+                "{}: no column `{name}` (the U_mf analysis needs `inlet_velocity`, \
+                     `pressure_drop` and `bed_weight_pressure`: a run with the `gas` system and \
+                     `diagnostics`, e.g. scenarios/pei2016/umf_ramp.ron)",
+                path.display()
+            )
+        })
     };
     let (kv, kp, kw) = (
         col("inlet_velocity")?,

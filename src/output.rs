@@ -200,11 +200,11 @@ pub fn particles_vtk(p: &Particles, time: f64) -> String {
     for x in &p.position {
         let _ = writeln!(s, "{:e} {:e} {:e}", x.x, x.y, x.z);
     }
-    let _ = write!(s, "VERTICES {n} {}\n", 2 * n);
+    let _ = writeln!(s, "VERTICES {n} {}", 2 * n);
     for i in 0..n {
         let _ = writeln!(s, "1 {i}");
     }
-    let _ = write!(s, "POINT_DATA {n}\n");
+    let _ = writeln!(s, "POINT_DATA {n}");
     let scalar = |s: &mut String, name: &str, f: &dyn Fn(usize) -> f64| {
         let _ = write!(s, "SCALARS {name} double 1\nLOOKUP_TABLE default\n");
         for i in 0..n {
@@ -216,7 +216,7 @@ pub fn particles_vtk(p: &Particles, time: f64) -> String {
     scalar(&mut s, "species", &|i| p.species[i] as f64);
     scalar(&mut s, "id", &|i| p.id[i] as f64);
     let vector = |s: &mut String, name: &str, v: &[DVec3]| {
-        let _ = write!(s, "VECTORS {name} double\n");
+        let _ = writeln!(s, "VECTORS {name} double");
         for x in v {
             let _ = writeln!(s, "{:e} {:e} {:e}", x.x, x.y, x.z);
         }

@@ -192,7 +192,7 @@ impl Registry {
 
 /// Run condition: true on every `k`-th DEM step.
 pub fn every_k_steps(k: u64) -> impl FnMut(Res<Clock>) -> bool + Clone {
-    move |clock: Res<Clock>| clock.step % k == 0
+    move |clock: Res<Clock>| clock.step.is_multiple_of(k)
 }
 
 /// What a plug-in's `install` gets: the world and its place in the step schedule.

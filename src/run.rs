@@ -135,10 +135,10 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         }
         sim.step();
         let step = sim.clock().step;
-        if snapshot_every.is_some_and(|k| step % k == 0) {
+        if snapshot_every.is_some_and(|k| step.is_multiple_of(k)) {
             dir.write_snapshot(sim)?;
         }
-        if out.checkpoint_steps.is_some_and(|k| step % k == 0) {
+        if out.checkpoint_steps.is_some_and(|k| step.is_multiple_of(k)) {
             dir.write_checkpoint(sim)?;
             dir.write_timeseries(sim)?;
         }
@@ -150,7 +150,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
                 break;
             }
         }
-        if step % 1024 == 0 {
+        if step.is_multiple_of(1024) {
             let now = Instant::now();
             if now - last_report > Duration::from_millis(250) {
                 last_report = now;

@@ -107,10 +107,10 @@ impl SystemPlugin for HertzMindlinParams {
     ];
     const REQUIRES: &'static [&'static str] = &["neighbour_grid"];
     fn validate(&self) -> Result<(), String> {
-        if let Some(e) = self.restitution {
-            if !(e > 0.0 && e <= 1.0) {
-                return Err(format!("restitution must be in (0, 1], got {e}"));
-            }
+        if let Some(e) = self.restitution
+            && !(e > 0.0 && e <= 1.0)
+        {
+            return Err(format!("restitution must be in (0, 1], got {e}"));
         }
         if self.tangential_damping_ratio < 0.0 {
             return Err("tangential_damping_ratio must be >= 0".into());
@@ -212,7 +212,9 @@ impl SystemPlugin for Diagnostics {
             Some(interval) => ((interval / ctx.world.resource::<Clock>().dt).round() as u64).max(1),
             None => ctx.every(),
         };
-        ctx.add_system_each_step(sample.run_if(move |c: Res<Clock>| (c.step + 1) % k == 0));
+        ctx.add_system_each_step(
+            sample.run_if(move |c: Res<Clock>| (c.step + 1).is_multiple_of(k)),
+        );
         Ok(())
     }
 }

@@ -59,21 +59,14 @@ impl Setup {
             r#"Scenario(
     version: 1, name: "charging_test", dimension: Quasi2d,
     column: (width: {w:e}, height: {h:e}, depth: 1e-4),
-    materials: [
-        (name: "particle_hi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 5.9),
-        (name: "particle_lo", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 4.1),
-        (name: "steel", youngs_modulus: 210e9, poisson_ratio: 0.3, density: 7800, friction: 0.3, work_function: 3.5),
-    ],
-    species: [
-        (name: "high_phi", material: "particle_hi", radius: 5e-5, share: 0.5),
-        (name: "low_phi", material: "particle_lo", radius: 5e-5, share: 0.5),
-    ],
+    {species}
     walls: {walls},
     particles: Csv(path: "particles.csv"),
     time_step: {ts},
     duration: 1.0,
     systems: [{gravity} {systems}],
 )"#,
+            species = CHARGEABLE_SPECIES,
             w = self.column.0,
             h = self.column.1,
             walls = self.walls,

@@ -57,15 +57,7 @@ fn scenario(dir: &Path, charging: bool) -> String {
         r#"Scenario(
     version: 1, name: "snapshot_test", dimension: Quasi2d,
     column: (width: {WIDTH:e}, height: {HEIGHT:e}, depth: 1e-4),
-    materials: [
-        (name: "high_phi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 5.9),
-        (name: "low_phi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 4.1),
-        (name: "steel", youngs_modulus: 210e9, poisson_ratio: 0.3, density: 7800, friction: 0.3, work_function: 3.5),
-    ],
-    species: [
-        (name: "high_phi", material: "high_phi", radius: 5e-5, share: 0.5),
-        (name: "low_phi", material: "low_phi", radius: 5e-5, share: 0.5),
-    ],
+    {species}
     walls: [
         (side: Left, material: "steel", conductive: true),
         (side: Right, material: "steel", conductive: true),
@@ -89,6 +81,7 @@ fn scenario(dir: &Path, charging: bool) -> String {
     ],
     output: (snapshot_interval: Some({interval:e})),
 )"#,
+        species = common::CHARGEABLE_SPECIES,
         duration = STEPS as f64 * DT,
         interval = SNAPSHOT_EVERY as f64 * DT,
         nx = CELLS.0,

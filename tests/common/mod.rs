@@ -97,3 +97,15 @@ pub fn row(id: u64, x: [f64; 3], v: [f64; 3]) -> String {
 }
 
 pub const HEADER: &str = "id,x,y,z,radius,species,vx,vy,vz,wx,wy,wz,charge\n";
+
+/// Materials and species of the reference study's chargeable bed: two species of radius 50 um
+/// (5.9 V and 4.1 V, half each) and a 3.5 V steel column (`material: "steel"` for the walls).
+pub const CHARGEABLE_SPECIES: &str = r#"materials: [
+        (name: "particle_hi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 5.9),
+        (name: "particle_lo", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, friction: 0.3, work_function: 4.1),
+        (name: "steel", youngs_modulus: 210e9, poisson_ratio: 0.3, density: 7800, friction: 0.3, work_function: 3.5),
+    ],
+    species: [
+        (name: "high_phi", material: "particle_hi", radius: 5e-5, share: 0.5),
+        (name: "low_phi", material: "particle_lo", radius: 5e-5, share: 0.5),
+    ],"#;

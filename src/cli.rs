@@ -4,7 +4,7 @@ use crate as triboflow;
 use crate::registry::Registry;
 use crate::run::{RunDir, RunOptions, run, summary_text};
 use crate::scenario::{LoadedScenario, Scenario};
-use crate::simulation::Simulation;
+use crate::simulation::{Simulation, StepProfile};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use std::io::IsTerminal;
@@ -82,6 +82,9 @@ enum Command {
         threads: usize,
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
+        /// Also print the share of the step's wall time taken by each scenario entry.
+        #[arg(long)]
+        profile: bool,
     },
     /// Run every scenario of a folder (prerequisite deposition once, cases resumable), then the
     /// report.
@@ -212,15 +215,22 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             warmup,
             threads,
             set,
+            profile,
         } => {
             let loaded = load_scenario(&file, &set, None, registry)?;
             let mut sim = Simulation::new(&loaded)?;
+            if profile {
+                sim.profile_steps();
+            }
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads.max(1))
                 .build()?;
             let seconds = pool.install(|| {
                 for _ in 0..warmup {
                     sim.step();
+                }
+                if let Some(mut p) = sim.world.get_resource_mut::<StepProfile>() {
+                    p.reset();
                 }
                 let t0 = std::time::Instant::now();
                 for _ in 0..steps {
@@ -250,6 +260,9 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
                 stats.particle_contacts as f64 / n,
                 list.builds
             );
+            if let Some(p) = sim.world.get_resource::<StepProfile>() {
+                eprintln!("  step profile: {}", p.summary());
+            }
             Ok(())
         }
         Command::Study {

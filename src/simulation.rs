@@ -3,7 +3,7 @@
 use crate::registry::Install;
 use crate::scenario::{DimensionSpec, LoadedScenario, ParticleSource, Scenario, Side, TimeStep};
 use anyhow::{Context, Result, bail};
-use bevy_ecs::prelude::{Mut, Resource, Schedule, SystemSet, World};
+use bevy_ecs::prelude::{Mut, ResMut, Resource, Schedule, SystemSet, World};
 use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleLabel, SingleThreadedExecutor};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
@@ -11,6 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::collections::BTreeMap;
+use std::time::Instant;
 use triboflow_systems::StepSet;
 use triboflow_systems::components::spawn_entities;
 use triboflow_systems::neighbour::NeighbourList;
@@ -23,6 +24,50 @@ pub struct DemStep;
 /// The place of scenario entry k in the step (entries are chained in their sorted order).
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Slot(pub usize);
+
+/// The order of a scenario's entries in the step: by step phase, in file order within a phase.
+fn entry_order(s: &Scenario) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..s.systems.len()).collect();
+    order.sort_by_key(|&k| s.systems[k].params.step());
+    order
+}
+
+/// Wall time spent in each scenario entry's slot of the step since [`Simulation::profile_steps`]
+/// (or the last [`StepProfile::reset`]), including its parallel fork and join.
+#[derive(Resource)]
+pub struct StepProfile {
+    /// Entry names in step order.
+    pub names: Vec<String>,
+    /// Seconds per entry, and last the time outside the schedule (between steps).
+    pub seconds: Vec<f64>,
+    last: Instant,
+}
+
+impl StepProfile {
+    fn stamp(&mut self, bucket: usize) {
+        let now = Instant::now();
+        self.seconds[bucket] += (now - self.last).as_secs_f64();
+        self.last = now;
+    }
+
+    pub fn reset(&mut self) {
+        self.seconds.iter_mut().for_each(|s| *s = 0.0);
+        self.last = Instant::now();
+    }
+
+    /// `name share%` per entry, and the time between steps, on one line.
+    pub fn summary(&self) -> String {
+        let total: f64 = self.seconds.iter().sum();
+        self.names
+            .iter()
+            .map(String::as_str)
+            .chain(["(between steps)"])
+            .zip(&self.seconds)
+            .map(|(name, s)| format!("{name} {:.1}%", 100.0 * s / total.max(f64::MIN_POSITIVE)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
 
 /// A column of timeseries.csv.
 pub struct Observable {
@@ -233,9 +278,7 @@ impl Simulation {
         for w in StepSet::ORDER.windows(2) {
             schedule.configure_sets(w[1].after(w[0]));
         }
-        let mut order: Vec<usize> = (0..s.systems.len()).collect();
-        order.sort_by_key(|&k| s.systems[k].params.step());
-        for (rank, &k) in order.iter().enumerate() {
+        for (rank, &k) in entry_order(s).iter().enumerate() {
             let entry = &s.systems[k];
             schedule.configure_sets(Slot(rank).in_set(entry.params.step()));
             if rank > 0 {
@@ -270,6 +313,33 @@ impl Simulation {
             schedule,
             scenario: s.clone(),
         })
+    }
+
+    /// Starts timing the scenario entries: from now on every step adds the wall time of each
+    /// entry's slot to the [`StepProfile`] resource (one clock reading per slot).
+    pub fn profile_steps(&mut self) {
+        let order = entry_order(&self.scenario);
+        let n = order.len();
+        self.world.insert_resource(StepProfile {
+            names: order
+                .iter()
+                .map(|&k| self.scenario.systems[k].name.clone())
+                .collect(),
+            seconds: vec![0.0; n + 1],
+            last: Instant::now(),
+        });
+        for k in 0..=n {
+            // Stamp k closes slot k - 1; stamp 0 closes the time between steps (bucket n).
+            let bucket = if k == 0 { n } else { k - 1 };
+            let mut stamp = (move |mut p: ResMut<StepProfile>| p.stamp(bucket)).into_configs();
+            if k > 0 {
+                stamp = stamp.after(Slot(k - 1));
+            }
+            if k < n {
+                stamp = stamp.before(Slot(k));
+            }
+            self.schedule.add_systems(stamp);
+        }
     }
 
     /// One DEM step.

@@ -125,8 +125,7 @@ impl SystemPlugin for HertzMindlinParams {
         );
         let n = ctx.world.resource::<Particles>().len() * model.wall_count;
         ctx.world.insert_resource(model);
-        ctx.world
-            .insert_resource(WallContactHistory(vec![Default::default(); n]));
+        ctx.world.insert_resource(WallContactHistory::new(n));
         ctx.persist::<WallContactHistory>("wall_contact_history");
         ctx.add_system(hertz_mindlin);
         Ok(())

@@ -12,13 +12,14 @@
 //!   (mu the geometric mean of the two frictions, F_n clipped at 0 for the cap);
 //! - contact area S = pi a^2 = pi R* delta, whose maximum per collision is kept for charging.
 
-use crate::neighbour::{NeighbourList, PairForce, PairHistory};
+use crate::neighbour::{NeighbourList, PairForce, PairHistory, Reduced};
 use crate::parallel::{CHUNK, chunk_ranges, split_at_bounds};
 use crate::state::*;
 use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::ops::Range;
 use std::ops::{Add, AddAssign, Mul, MulAssign, Neg, Sub};
 
 /// Parameters of the `hertz_mindlin` system.
@@ -161,9 +162,45 @@ impl ContactModel {
     }
 }
 
-/// History of the particle-wall contacts, indexed `i * wall_count + wall`.
+/// History of the particle-wall contacts, indexed `i * wall_count + wall`, with the
+/// particle-wall pairs that can touch before the next neighbour-list build.
 #[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct WallContactHistory(pub Vec<PairHistory>);
+pub struct WallContactHistory {
+    pub history: Vec<PairHistory>,
+    /// The pairs (i, wall), ascending, with a wall distance below R_i + skin/2 at the last list
+    /// build, or touching then: no particle moves more than skin/2 between builds, so no other
+    /// pair can touch. Derived state, not persisted: rebuilt on the first step after a restart.
+    #[serde(skip)]
+    near: Vec<(u32, u16)>,
+    /// The list build `near` belongs to (`NeighbourList::builds`; 0: none yet).
+    #[serde(skip)]
+    near_build: u64,
+}
+
+impl WallContactHistory {
+    /// No contacts, for `len` = particles x walls.
+    pub fn new(len: usize) -> Self {
+        WallContactHistory {
+            history: vec![PairHistory::default(); len],
+            ..Default::default()
+        }
+    }
+
+    /// Lists the pairs that can touch before the next list build (see `near`).
+    fn update_near(&mut self, list: &NeighbourList, p: &Particles, walls: &[Wall]) {
+        let nw = walls.len();
+        self.near.clear();
+        for (i, x) in list.reference_position.iter().enumerate() {
+            for (w, wall) in walls.iter().enumerate() {
+                let touching = self.history[i * nw + w].max_area > 0.0;
+                if touching || wall.distance(*x) < p.radius[i] + 0.5 * list.skin {
+                    self.near.push((i as u32, w as u16));
+                }
+            }
+        }
+        self.near_build = list.builds;
+    }
+}
 
 /// The vector algebra of a contact: in space (`DVec3`, spins are vectors) or in the plane of a
 /// quasi-2D bed (`DVec2`, spins about z are scalars). One kernel serves both; on a planar bed the
@@ -428,23 +465,162 @@ type ContactArgs<'a> = (
     &'a mut ContactStats,
 );
 
+/// The particle arrays the contact kernel reads.
+struct Bodies<'a> {
+    position: &'a [DVec3],
+    velocity: &'a [DVec3],
+    angular_velocity: &'a [DVec3],
+    radius: &'a [f64],
+    mass: &'a [f64],
+    species: &'a [u16],
+}
+
+/// The read-only inputs of a chunk of rows.
+struct RowInputs<'a> {
+    model: &'a ContactModel,
+    dt: f64,
+    walls: &'a [Wall],
+    p: Bodies<'a>,
+    row_start: &'a [u32],
+    partner: &'a [u32],
+    reduced: &'a [Reduced],
+    record_ends: bool,
+    record_gains: bool,
+}
+
+/// The outputs of a chunk of rows: its slices of the pair arrays (from the chunk's first pair),
+/// of the particle arrays (from its first particle) and of the wall histories.
+struct RowOutputs<'a> {
+    pair_base: usize,
+    base: usize,
+    history: &'a mut [PairHistory],
+    pair_force: &'a mut [PairForce],
+    force: &'a mut [DVec3],
+    torque: &'a mut [DVec3],
+    wall_history: &'a mut [PairHistory],
+    tally: ChunkTally,
+}
+
+/// Pass 1 of [`hertz_mindlin`] on the rows `rows`: for each particle i, the pairs (i, j > i) of
+/// its row and its wall contacts among `near` (the chunk's candidate pairs). The sum on i goes
+/// straight to its force and torque; the pair force on j (minus the force on i, same arm) waits
+/// in the pair's slot for pass 2.
+#[inline(always)]
+fn contact_rows<V: ContactSpace>(
+    inp: &RowInputs,
+    out: &mut RowOutputs,
+    rows: Range<usize>,
+    near: &[(u32, u16)],
+) {
+    let (p, ns, nw) = (&inp.p, inp.model.species_count, inp.walls.len());
+    let ratio = inp.model.tangential_damping_ratio;
+    let mut near = near.iter().peekable();
+    for i in rows {
+        let (xi, vi, ri) = (
+            V::from_space(p.position[i]),
+            V::from_space(p.velocity[i]),
+            p.radius[i],
+        );
+        let spin_i = V::spin_from_space(p.angular_velocity[i]) * ri;
+        let si = p.species[i] as usize;
+        let row_coeffs = &inp.model.pair[si * ns..(si + 1) * ns];
+        let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
+        for k in inp.row_start[i] as usize..inp.row_start[i + 1] as usize {
+            let j = inp.partner[k] as usize;
+            let slot = k - out.pair_base;
+            let h = &mut out.history[slot];
+            let d = V::from_space(p.position[j]) - xi;
+            let dist2 = d.length_squared();
+            let rj = p.radius[j];
+            let rsum = ri + rj;
+            if dist2 >= rsum * rsum {
+                out.tally
+                    .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
+                out.pair_force[slot] = PairForce::default();
+                continue;
+            }
+            let dist = dist2.sqrt();
+            let nrm = d * (1.0 / dist);
+            let spin = spin_i + V::spin_from_space(p.angular_velocity[j]) * rj;
+            let v_c = V::from_space(p.velocity[j]) - vi - V::spin_cross(spin, nrm);
+            let mut spring = V::from_space(h.tangential_force);
+            let rm = inp.reduced[k];
+            let res = hertz_mindlin_force(
+                &row_coeffs[p.species[j] as usize],
+                ratio,
+                rsum - dist,
+                nrm,
+                rm.radius,
+                rm.mass,
+                v_c,
+                inp.dt,
+                &mut spring,
+            );
+            h.tangential_force = spring.to_space();
+            out.tally.touch(
+                h,
+                res.area,
+                i,
+                Partner::Particle(j as u32),
+                inp.record_gains,
+            );
+            f += res.force;
+            arm += res.arm;
+            out.pair_force[slot] = PairForce {
+                force: res.force.to_space(),
+                arm: V::spin_to_space(res.arm),
+            };
+        }
+        while let Some(&(_, w)) = near.next_if(|&&(ni, _)| ni as usize == i) {
+            let (w, wall) = (w as usize, &inp.walls[w as usize]);
+            let h = &mut out.wall_history[(i - out.base) * nw + w];
+            let delta = ri - wall.distance(p.position[i]);
+            if delta <= 0.0 {
+                out.tally
+                    .separate(h, i, Partner::Wall(w as u16), inp.record_ends);
+                continue;
+            }
+            let nrm = -V::from_space(wall.normal);
+            let v_c = -(vi + V::spin_cross(spin_i, nrm));
+            let mut spring = V::from_space(h.tangential_force);
+            let res = hertz_mindlin_force(
+                &inp.model.wall[si * nw + w],
+                ratio,
+                delta,
+                nrm,
+                ri,
+                p.mass[i],
+                v_c,
+                inp.dt,
+                &mut spring,
+            );
+            h.tangential_force = spring.to_space();
+            out.tally
+                .touch(h, res.area, i, Partner::Wall(w as u16), inp.record_gains);
+            f += res.force;
+            arm += res.arm;
+        }
+        out.force[i - out.base] += f.to_space();
+        out.torque[i - out.base] += V::spin_to_space(arm * ri);
+    }
+}
+
 /// The two passes of [`hertz_mindlin`] in the space `V`.
 fn contact_forces<V: ContactSpace>(
     (model, dt, walls, list, wall_history, p, events, stats): ContactArgs,
 ) {
     let n = p.len();
     let nw = walls.walls.len();
-    if wall_history.0.len() != n * nw {
-        wall_history.0 = vec![PairHistory::default(); n * nw];
+    if wall_history.history.len() != n * nw {
+        *wall_history = WallContactHistory::new(n * nw);
     }
-    let (ratio, ns) = (model.tangential_damping_ratio, model.species_count);
-    let (record_ends, record_gains) = (events.record_ends, events.record_area_gains);
+    if wall_history.near_build != list.builds {
+        wall_history.update_near(list, p, &walls.walls);
+    }
     events.ended.clear();
     events.area_gains.clear();
 
-    // Pass 1, rows in fixed chunks: for each particle i, the pairs (i, j > i) of its row and its
-    // wall contacts. The sum on i goes straight to its force and torque; the pair force on j
-    // (minus the force on i, same arm) waits in the pair's slot for pass 2.
+    // Pass 1, rows in fixed chunks (see `contact_rows`).
     let ranges = chunk_ranges(n);
     let pair_bounds: Vec<usize> = ranges
         .iter()
@@ -453,116 +629,74 @@ fn contact_forces<V: ContactSpace>(
         .collect();
     let particle_bounds: Vec<usize> = ranges.iter().map(|r| r.start).chain([n]).collect();
     let wall_bounds: Vec<usize> = particle_bounds.iter().map(|b| b * nw).collect();
-    let (row_start, partner, reduced) = (&list.row_start, &list.partner, &list.reduced);
-    let (pos, vel, omega, radius, mass, species) = (
-        &p.position,
-        &p.velocity,
-        &p.angular_velocity,
-        &p.radius,
-        &p.mass,
-        &p.species,
-    );
-    let walls = &walls.walls;
+    let near = &wall_history.near;
+    let near_bounds: Vec<usize> = particle_bounds
+        .iter()
+        .map(|&b| near.partition_point(|&(i, _)| (i as usize) < b))
+        .collect();
+    let Particles {
+        position,
+        velocity,
+        angular_velocity,
+        radius,
+        mass,
+        species,
+        force,
+        torque,
+        ..
+    } = p;
+    let inp = RowInputs {
+        model,
+        dt,
+        walls: &walls.walls,
+        p: Bodies {
+            position,
+            velocity,
+            angular_velocity,
+            radius,
+            mass,
+            species,
+        },
+        row_start: &list.row_start,
+        partner: &list.partner,
+        reduced: &list.reduced,
+        record_ends: events.record_ends,
+        record_gains: events.record_area_gains,
+    };
     let tallies: Vec<ChunkTally> = split_at_bounds(&mut list.history, &pair_bounds)
         .into_iter()
         .zip(split_at_bounds(&mut list.pair_force, &pair_bounds))
-        .zip(split_at_bounds(&mut p.force, &particle_bounds))
-        .zip(split_at_bounds(&mut p.torque, &particle_bounds))
-        .zip(split_at_bounds(&mut wall_history.0, &wall_bounds))
-        .zip(ranges)
+        .zip(split_at_bounds(&mut *force, &particle_bounds))
+        .zip(split_at_bounds(&mut *torque, &particle_bounds))
+        .zip(split_at_bounds(&mut wall_history.history, &wall_bounds))
+        .zip(ranges.into_iter().zip(near_bounds.windows(2)))
         .collect::<Vec<_>>()
         .into_par_iter()
-        .map(|(((((hist, pair_out), force), torque), whist), rows)| {
-            let mut tally = ChunkTally::default();
-            let (pair_base, base) = (row_start[rows.start] as usize, rows.start);
-            for i in rows {
-                let (xi, vi, ri) = (V::from_space(pos[i]), V::from_space(vel[i]), radius[i]);
-                let spin_i = V::spin_from_space(omega[i]) * ri;
-                let row_coeffs =
-                    &model.pair[species[i] as usize * ns..(species[i] as usize + 1) * ns];
-                let row = row_start[i] as usize - pair_base..row_start[i + 1] as usize - pair_base;
-                let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
-                for (((&j, h), out), rm) in partner[pair_base..][row.clone()]
-                    .iter()
-                    .zip(&mut hist[row.clone()])
-                    .zip(&mut pair_out[row.clone()])
-                    .zip(&reduced[pair_base..][row])
-                {
-                    let j = j as usize;
-                    let d = V::from_space(pos[j]) - xi;
-                    let dist2 = d.length_squared();
-                    let rj = radius[j];
-                    let rsum = ri + rj;
-                    if dist2 >= rsum * rsum {
-                        tally.separate(h, i, Partner::Particle(j as u32), record_ends);
-                        *out = PairForce::default();
-                        continue;
-                    }
-                    let dist = dist2.sqrt();
-                    let nrm = d * (1.0 / dist);
-                    let spin = spin_i + V::spin_from_space(omega[j]) * rj;
-                    let v_c = V::from_space(vel[j]) - vi - V::spin_cross(spin, nrm);
-                    let mut spring = V::from_space(h.tangential_force);
-                    let res = hertz_mindlin_force(
-                        &row_coeffs[species[j] as usize],
-                        ratio,
-                        rsum - dist,
-                        nrm,
-                        rm.radius,
-                        rm.mass,
-                        v_c,
-                        dt,
-                        &mut spring,
-                    );
-                    h.tangential_force = spring.to_space();
-                    tally.touch(h, res.area, i, Partner::Particle(j as u32), record_gains);
-                    f += res.force;
-                    arm += res.arm;
-                    *out = PairForce {
-                        force: res.force.to_space(),
-                        arm: V::spin_to_space(res.arm),
-                    };
-                }
-                let slots = &mut whist[(i - base) * nw..(i - base + 1) * nw];
-                for (w, (wall, h)) in walls.iter().zip(slots).enumerate() {
-                    let delta = ri - wall.distance(pos[i]);
-                    if delta <= 0.0 {
-                        tally.separate(h, i, Partner::Wall(w as u16), record_ends);
-                        continue;
-                    }
-                    let nrm = -V::from_space(wall.normal);
-                    let v_c = -(vi + V::spin_cross(V::spin_from_space(omega[i]) * ri, nrm));
-                    let mut spring = V::from_space(h.tangential_force);
-                    let res = hertz_mindlin_force(
-                        &model.wall[species[i] as usize * nw + w],
-                        ratio,
-                        delta,
-                        nrm,
-                        ri,
-                        mass[i],
-                        v_c,
-                        dt,
-                        &mut spring,
-                    );
-                    h.tangential_force = spring.to_space();
-                    tally.touch(h, res.area, i, Partner::Wall(w as u16), record_gains);
-                    f += res.force;
-                    arm += res.arm;
-                }
-                force[i - base] += f.to_space();
-                torque[i - base] += V::spin_to_space(arm * ri);
-            }
-            tally
-        })
+        .map(
+            |(((((history, pair_force), force), torque), wall_history), (rows, nb))| {
+                let mut out = RowOutputs {
+                    pair_base: inp.row_start[rows.start] as usize,
+                    base: rows.start,
+                    history,
+                    pair_force,
+                    force,
+                    torque,
+                    wall_history,
+                    tally: ChunkTally::default(),
+                };
+                contact_rows::<V>(&inp, &mut out, rows, &near[nb[0]..nb[1]]);
+                out.tally
+            },
+        )
         .collect();
 
     // Pass 2: per particle j, the forces of the pairs in which it is the second member, in list
     // order (the same order on any thread count).
     let (column_start, column_pair, pair_force) =
         (&list.column_start, &list.column_pair, &list.pair_force);
-    p.force
+    force
         .par_chunks_mut(CHUNK)
-        .zip(p.torque.par_chunks_mut(CHUNK))
+        .zip(torque.par_chunks_mut(CHUNK))
         .enumerate()
         .for_each(|(c, (force, torque))| {
             for (k, (f_j, t_j)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {

@@ -1365,7 +1365,7 @@ mod timing {
         );
         let mut list = NeighbourList::new(1e-5);
         list.rebuild(&p);
-        w.insert_resource(WallContactHistory(vec![Default::default(); p.len() * 3]));
+        w.insert_resource(WallContactHistory::new(p.len() * 3));
         w.insert_resource(CoulombState::new(500e-6, 25e-6, 1));
         w.insert_resource(p);
         w.insert_resource(species);

@@ -182,14 +182,45 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
     )?;
     dir.write_checkpoint(sim)?;
     let steps = sim.clock().step - start_step;
-    Ok(RunSummary {
+    let summary = RunSummary {
         dir: dir.0.clone(),
         steps,
         simulated_time: sim.clock().time(),
         wall_seconds: wall,
         particle_steps_per_second: steps as f64 * n / wall.max(1e-9),
         reason,
-    })
+    };
+    write_atomic(
+        &dir.file("summary.txt"),
+        summary_text(sim, &summary).as_bytes(),
+    )?;
+    dir.log_invocation(start_step as f64 * dt, &summary, opts.threads)?;
+    Ok(summary)
+}
+
+/// Header of `run_log.csv`: one row per invocation (run, then each resume) of a run directory.
+pub const RUN_LOG_HEADER: &str =
+    "from_time,to_time,steps,wall_seconds,particle_steps_per_s,threads,reason";
+
+impl RunDir {
+    /// Appends this invocation to `run_log.csv` (rewritten atomically), so that the wall time of
+    /// a run that was stopped and resumed is the sum of its rows.
+    fn log_invocation(&self, from_time: f64, s: &RunSummary, threads: usize) -> Result<()> {
+        let path = self.file("run_log.csv");
+        let mut log = match std::fs::read_to_string(&path) {
+            Ok(text) if text.starts_with(RUN_LOG_HEADER) => text,
+            _ => format!("{RUN_LOG_HEADER}\n"),
+        };
+        log += &format!(
+            "{from_time:.9e},{:.9e},{},{:.3},{:.4e},{threads},\"{}\"\n",
+            s.simulated_time,
+            s.steps,
+            s.wall_seconds,
+            s.particle_steps_per_second,
+            s.reason.replace('"', "'"),
+        );
+        write_atomic(&path, log.as_bytes())
+    }
 }
 
 fn stop_reason(sim: &Simulation) -> Option<String> {

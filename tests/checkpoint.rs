@@ -103,6 +103,20 @@ fn stopped_and_resumed_run_equals_uninterrupted_run() {
         reference,
         "resumed run differs from the uninterrupted one"
     );
+    // Both invocations are logged, the second starting where the first stopped.
+    let log = std::fs::read_to_string(out.file("run_log.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(log.lines().next(), Some(triboflow::run::RUN_LOG_HEADER));
+    assert_eq!(rows.len(), 2, "{log}");
+    assert_eq!(rows[0][2], "11111", "{log}");
+    assert_eq!(rows[0][1], rows[1][0], "{log}");
+    assert_eq!((rows[0][5], rows[1][5]), ("1", "2"), "{log}");
+    let summary = std::fs::read_to_string(out.file("summary.txt")).unwrap();
+    assert!(summary.contains("wall time"), "{summary}");
 }
 
 #[test]

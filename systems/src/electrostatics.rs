@@ -29,9 +29,10 @@
 //!
 //! The inner loop has no branch beyond the cut-off mask: the pair coefficient is
 //! `select(0 < r^2 < r_c^2, k_e q_a q_b y^3, 0)` with y = 1/sqrt(r^2) from [`inv_sqrt`] (no
-//! divider: bit-level seed and Newton steps). It runs 8 pairs at a time with AVX-512, 4 with
-//! AVX2 (+FMA), detected at run time, else portable code; each vector kernel gives the same bits
-//! as the portable code of its lane count.
+//! divider: bit-level seed and Newton steps). It runs 4 pairs at a time with AVX2 (+FMA),
+//! detected at run time, else portable code of the same bits; 8 at a time with AVX-512 on
+//! request (see `RowKernel::detect`). Each vector kernel gives the same bits as the portable code
+//! of its lane count.
 
 use crate::EPSILON_0;
 use crate::parallel::split_at_bounds;
@@ -478,8 +479,12 @@ enum RowKernel {
 }
 
 impl RowKernel {
-    /// The fastest kernel of this CPU (`TRIBOFLOW_COULOMB_KERNEL=portable|avx2|avx512` forces
-    /// one, for measurements).
+    /// The default kernel: 4 lanes, with AVX2 + FMA where the CPU has them, else the portable
+    /// code of the same bits, so the forces are bit-identical on every machine. AVX-512 (8 lanes,
+    /// other round-off) only on request: on this project's Xeon (Skylake-SP) it ran the
+    /// `contacts_coulomb` benchmark 15 % slower on 1 thread (the core clocks down for 512-bit
+    /// arithmetic, which slows the rest of the step too) and no faster on 2.
+    /// `TRIBOFLOW_COULOMB_KERNEL=portable|portable4|avx2|avx512` forces one, for measurements.
     fn detect() -> Self {
         let forced = std::env::var("TRIBOFLOW_COULOMB_KERNEL").ok();
         #[cfg(target_arch = "x86_64")]
@@ -488,15 +493,16 @@ impl RowKernel {
             let avx512 = is_x86_feature_detected!("avx512f");
             match forced.as_deref() {
                 Some("portable") => return RowKernel::Portable8,
+                Some("avx512") if avx512 => return RowKernel::Avx512,
                 Some("portable4") => return RowKernel::Portable4,
-                Some("avx2") if avx2 => return RowKernel::Avx2,
-                _ if avx512 && forced.as_deref() != Some("avx2") => return RowKernel::Avx512,
                 _ if avx2 => return RowKernel::Avx2,
                 _ => {}
             }
         }
-        let _ = forced;
-        RowKernel::Portable8
+        match forced.as_deref() {
+            Some("portable") => RowKernel::Portable8,
+            _ => RowKernel::Portable4,
+        }
     }
 
     /// The portable kernel that gives the same bits as this one.

@@ -475,6 +475,21 @@ struct Bodies<'a> {
     species: &'a [u16],
 }
 
+impl<'a> Bodies<'a> {
+    /// The arrays of `p` the kernel reads, and the force and torque arrays it adds to.
+    fn split(p: &'a mut Particles) -> (Self, &'a mut [DVec3], &'a mut [DVec3]) {
+        let bodies = Bodies {
+            position: &p.position,
+            velocity: &p.velocity,
+            angular_velocity: &p.angular_velocity,
+            radius: &p.radius,
+            mass: &p.mass,
+            species: &p.species,
+        };
+        (bodies, &mut p.force, &mut p.torque)
+    }
+}
+
 /// The read-only inputs of a chunk of rows.
 struct RowInputs<'a> {
     model: &'a ContactModel,
@@ -634,29 +649,12 @@ fn contact_forces<V: ContactSpace>(
         .iter()
         .map(|&b| near.partition_point(|&(i, _)| (i as usize) < b))
         .collect();
-    let Particles {
-        position,
-        velocity,
-        angular_velocity,
-        radius,
-        mass,
-        species,
-        force,
-        torque,
-        ..
-    } = p;
+    let (bodies, force, torque) = Bodies::split(p);
     let inp = RowInputs {
         model,
         dt,
         walls: &walls.walls,
-        p: Bodies {
-            position,
-            velocity,
-            angular_velocity,
-            radius,
-            mass,
-            species,
-        },
+        p: bodies,
         row_start: &list.row_start,
         partner: &list.partner,
         reduced: &list.reduced,
@@ -708,7 +706,7 @@ fn contact_forces<V: ContactSpace>(
                     arm += V::spin_from_space(pf.arm);
                 }
                 *f_j -= f.to_space();
-                *t_j += V::spin_to_space(arm * radius[j]);
+                *t_j += V::spin_to_space(arm * inp.p.radius[j]);
             }
         });
 

@@ -96,6 +96,40 @@ fn hertz_particle_wall_is_elastic_with_the_hertz_contact_time() {
 }
 
 #[test]
+fn wall_contact_is_found_after_the_particle_crossed_many_skins() {
+    // Wall contacts are evaluated only for the particle-wall pairs near enough at the last list
+    // build (R + skin/2). This particle starts 8 skins above the floor, so it reaches the floor
+    // only through list rebuilds: a candidate list that was not refreshed would let it pass
+    // through (no contact).
+    let dir = temp_dir();
+    let (v, skin) = (0.5, 5e-6);
+    let rows = format!(
+        "{HEADER}{}",
+        row(1, [1e-3, R + 8.0 * skin, 0.0], [0.0, -v, 0.0])
+    );
+    let systems = format!(
+        r#"[(name: "neighbour_grid", params: (skin: Some({skin:e}))), (name: "hertz_mindlin"), (name: "integration")]"#
+    );
+    let case = Case {
+        rows: &rows,
+        walls: r#"[(side: Bottom, material: "wall")]"#,
+        systems: &systems,
+        time_step: "Fixed(2e-9)",
+        ..Default::default()
+    };
+    let (t_c, p) = impact(&case, dir.path());
+    let e_star = E / (2.0 * (1.0 - NU * NU));
+    let expected = hertz_contact_time(mass(), R, e_star, v);
+    // dt = t_c/480: elastic rebound to 1e-3 and the contact time to 1 % (one step is 0.2 %).
+    let e = p.velocity[0].y / v;
+    assert!((e - 1.0).abs() < 1e-3, "restitution {e}");
+    assert!(
+        (t_c / expected - 1.0).abs() < 1e-2,
+        "contact time {t_c:e} s, Hertz {expected:e} s"
+    );
+}
+
+#[test]
 fn tsuji_damping_gives_the_requested_restitution() {
     // The Tsuji polynomial alpha(e) is a fit (LAMMPS `damping tsuji`); its restitution for a
     // Hertz contact is within ~2 % of the requested e over 0.5..0.95.

@@ -232,7 +232,7 @@ fn run_figures(
         let particles = data::read_particles(&frame.path)?;
         let Some(domain) = run
             .column
-            .map(|(w, h)| ((0.0, w), (0.0, h)))
+            .map(|(w, h)| ((0.0, w), (0.0, picture_height(&particles, w, h))))
             .or_else(|| extent(&particles))
         else {
             summary
@@ -247,6 +247,13 @@ fn run_figures(
         summary.files.push(out.join(file));
     }
     Ok(())
+}
+
+/// Height [m] of a bed picture of a column `w` x `h`: 1.1 x the highest particle top, so that the
+/// bed fills the picture, but at least the width and at most the column.
+fn picture_height(particles: &[data::Particle], w: f64, h: f64) -> f64 {
+    let top = particles.iter().map(|p| p.y + p.radius).fold(0.0, f64::max);
+    (1.1 * top).clamp(w.min(h), h)
 }
 
 /// Reads the run directories; names are the scenario names (else the directory names),

@@ -39,6 +39,20 @@ fn impact(case: &Case, dir: &std::path::Path) -> (f64, Particles) {
     (touching_steps as f64 * dt, sim.particles().clone())
 }
 
+/// Runs a sphere's normal impact on the floor at speed `v`: it must rebound elastically
+/// (restitution 1 to 1e-3) after the Hertz contact time (to `time_tolerance`, relative).
+fn assert_elastic_wall_impact(case: &Case, dir: &std::path::Path, v: f64, time_tolerance: f64) {
+    let (t_c, p) = impact(case, dir);
+    let e_star = E / (2.0 * (1.0 - NU * NU));
+    let expected = hertz_contact_time(mass(), R, e_star, v);
+    let e = p.velocity[0].y / v;
+    assert!((e - 1.0).abs() < 1e-3, "restitution {e}");
+    assert!(
+        (t_c / expected - 1.0).abs() < time_tolerance,
+        "contact time {t_c:e} s, Hertz {expected:e} s"
+    );
+}
+
 const CONTACT_SYSTEMS: &str =
     r#"[(name: "neighbour_grid"), (name: "hertz_mindlin"), (name: "integration")]"#;
 
@@ -84,15 +98,7 @@ fn hertz_particle_wall_is_elastic_with_the_hertz_contact_time() {
         time_step: "Fixed(2e-10)",
         ..Default::default()
     };
-    let (t_c, p) = impact(&case, dir.path());
-    let e_star = E / (2.0 * (1.0 - NU * NU));
-    let expected = hertz_contact_time(mass(), R, e_star, v);
-    let e = p.velocity[0].y / v;
-    assert!((e - 1.0).abs() < 1e-3, "restitution {e}");
-    assert!(
-        (t_c / expected - 1.0).abs() < 5e-3,
-        "contact time {t_c:e} s, Hertz {expected:e} s"
-    );
+    assert_elastic_wall_impact(&case, dir.path(), v, 5e-3);
 }
 
 #[test]
@@ -117,16 +123,8 @@ fn wall_contact_is_found_after_the_particle_crossed_many_skins() {
         time_step: "Fixed(2e-9)",
         ..Default::default()
     };
-    let (t_c, p) = impact(&case, dir.path());
-    let e_star = E / (2.0 * (1.0 - NU * NU));
-    let expected = hertz_contact_time(mass(), R, e_star, v);
     // dt = t_c/480: elastic rebound to 1e-3 and the contact time to 1 % (one step is 0.2 %).
-    let e = p.velocity[0].y / v;
-    assert!((e - 1.0).abs() < 1e-3, "restitution {e}");
-    assert!(
-        (t_c / expected - 1.0).abs() < 1e-2,
-        "contact time {t_c:e} s, Hertz {expected:e} s"
-    );
+    assert_elastic_wall_impact(&case, dir.path(), v, 1e-2);
 }
 
 #[test]

@@ -19,8 +19,7 @@ use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::ops::Range;
-use std::ops::{Add, AddAssign, Mul, MulAssign, Neg, Sub};
+use std::ops::{Add, AddAssign, Mul, MulAssign, Neg, Range, Sub};
 
 /// Parameters of the `hertz_mindlin` system.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -23,7 +23,7 @@ const SCENARIO: &str = r#"Scenario(
     time_step: RayleighFraction(0.3),
     duration: 0.01,
     systems: [
-        (name: "neighbour_grid"),
+        (name: "neighbour_grid", params: (sort_every: Some(1000))),
         (name: "hertz_mindlin", params: (restitution: Some(0.9))),
         (name: "condenser_charging"),
         (name: "coulomb_cutoff", every: 10),

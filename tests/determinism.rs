@@ -14,7 +14,7 @@ const SCENARIO: &str = r#"Scenario(
     stiffness_factor: 1e-3,
     duration: 0.02,
     systems: [
-        (name: "neighbour_grid"),
+        (name: "neighbour_grid", params: (sort_every: Some(1000))),
         (name: "hertz_mindlin", params: (restitution: Some(0.6))),
         (name: "gravity"),
         (name: "integration"),

@@ -12,7 +12,7 @@ use triboflow_systems::contact::{
 };
 use triboflow_systems::diagnostics as diag;
 use triboflow_systems::integrate::leapfrog;
-use triboflow_systems::neighbour::{NeighbourList, neighbour_grid};
+use triboflow_systems::neighbour::{CellOrder, NeighbourList, neighbour_grid};
 use triboflow_systems::state::*;
 
 pub fn register(r: &mut Registry) {
@@ -56,6 +56,9 @@ pub fn add_core_observables(world: &mut World) {
 pub struct NeighbourGrid {
     /// Verlet skin [m]; default 0.1 of the smallest particle diameter.
     pub skin: Option<f64>,
+    /// Renumber the particles in cell order at the first list build at least this many steps
+    /// after the previous renumbering, and on the first step [steps]; `None`: input order.
+    pub sort_every: Option<u64>,
 }
 
 impl SystemPlugin for NeighbourGrid {
@@ -63,14 +66,22 @@ impl SystemPlugin for NeighbourGrid {
     const STEP: StepSet = StepSet::NeighbourGrid;
     const DOC: &'static str = "Cell grid (cells of 2 R_max + skin) and half Verlet list of pairs closer than R_i + R_j + skin,\n\
         rebuilt when a particle moved more than skin/2 since the last build; carries the contact history.";
-    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
-        name: "skin",
-        unit: "m",
-        doc: "Verlet skin (null: 0.1 x smallest diameter)",
-    }];
+    const PARAMS: &'static [ParamDoc] = &[
+        ParamDoc {
+            name: "skin",
+            unit: "m",
+            doc: "Verlet skin (null: 0.1 x smallest diameter)",
+        },
+        ParamDoc {
+            name: "sort_every",
+            unit: "steps",
+            doc: "renumber the particles in cell order (memory locality) at the first list build this many steps after the last renumbering, and on the first step (null: keep the input order)",
+        },
+    ];
     fn validate(&self) -> Result<(), String> {
-        match self.skin {
-            Some(s) if s <= 0.0 => Err(format!("skin must be > 0 [m], got {s}")),
+        match (self.skin, self.sort_every) {
+            (Some(s), _) if s <= 0.0 => Err(format!("skin must be > 0 [m], got {s}")),
+            (_, Some(0)) => Err("sort_every must be >= 1 [steps], got 0".into()),
             _ => Ok(()),
         }
     }
@@ -83,6 +94,10 @@ impl SystemPlugin for NeighbourGrid {
         let mut list = NeighbourList::new(skin);
         list.rebuild(p);
         ctx.world.insert_resource(list);
+        if let Some(every) = self.sort_every {
+            ctx.world.insert_resource(CellOrder { every, last: None });
+            ctx.persist::<CellOrder>("cell_order");
+        }
         ctx.add_system(neighbour_grid);
         Ok(())
     }

@@ -201,6 +201,16 @@ impl WallContactHistory {
     }
 }
 
+impl crate::renumber::Renumber for WallContactHistory {
+    /// The histories move with their particles; the candidate pairs are listed anew.
+    fn renumber(&mut self, perm: &crate::renumber::Permutation) {
+        let walls = self.history.len() / perm.len().max(1);
+        perm.gather_blocks(&mut self.history, walls);
+        self.near.clear();
+        self.near_build = 0;
+    }
+}
+
 /// The vector algebra of a contact: in space (`DVec3`, spins are vectors) or in the plane of a
 /// quasi-2D bed (`DVec2`, spins about z are scalars). One kernel serves both; on a planar bed the
 /// plane version gives bit-identical forces (every z term it drops is an exact zero) with about
@@ -515,10 +525,11 @@ struct RowOutputs<'a> {
     tally: ChunkTally,
 }
 
-/// Pass 1 of [`hertz_mindlin`] on the rows `rows`: for each particle i, the pairs (i, j > i) of
-/// its row and its wall contacts among `near` (the chunk's candidate pairs). The sum on i goes
-/// straight to its force and torque; the pair force on j (minus the force on i, same arm) waits
-/// in the pair's slot for pass 2.
+/// Pass 1 of [`hertz_mindlin`] on the rows `rows` (one chunk): for each particle i, the pairs
+/// (i, j > i) of its row and its wall contacts among `near` (the chunk's candidate pairs). The
+/// sum on i goes straight to its force and torque, and so does the pair force on j (minus the
+/// force on i, same arm) when j is in the chunk; for j beyond it, the force waits in the pair's
+/// slot for pass 2.
 #[inline(always)]
 fn contact_rows<V: ContactSpace>(
     inp: &RowInputs,
@@ -528,6 +539,7 @@ fn contact_rows<V: ContactSpace>(
 ) {
     let (p, ns, nw) = (&inp.p, inp.model.species_count, inp.walls.len());
     let ratio = inp.model.tangential_damping_ratio;
+    let chunk_end = out.base + out.force.len();
     let mut near = near.iter().peekable();
     for i in rows {
         let (xi, vi, ri) = (
@@ -550,7 +562,9 @@ fn contact_rows<V: ContactSpace>(
             if dist2 >= rsum * rsum {
                 out.tally
                     .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
-                out.pair_force[slot] = PairForce::default();
+                if j >= chunk_end {
+                    out.pair_force[slot] = PairForce::default();
+                }
                 continue;
             }
             let dist = dist2.sqrt();
@@ -580,10 +594,15 @@ fn contact_rows<V: ContactSpace>(
             );
             f += res.force;
             arm += res.arm;
-            out.pair_force[slot] = PairForce {
-                force: res.force.to_space(),
-                arm: V::spin_to_space(res.arm),
-            };
+            if j < chunk_end {
+                out.force[j - out.base] -= res.force.to_space();
+                out.torque[j - out.base] += V::spin_to_space(res.arm * rj);
+            } else {
+                out.pair_force[slot] = PairForce {
+                    force: res.force.to_space(),
+                    arm: V::spin_to_space(res.arm),
+                };
+            }
         }
         while let Some(&(_, w)) = near.next_if(|&&(ni, _)| ni as usize == i) {
             let (w, wall) = (w as usize, &inp.walls[w as usize]);
@@ -687,8 +706,8 @@ fn contact_forces<V: ContactSpace>(
         )
         .collect();
 
-    // Pass 2: per particle j, the forces of the pairs in which it is the second member, in list
-    // order (the same order on any thread count).
+    // Pass 2: per particle j, the forces of the pairs from other chunks in which it is the
+    // second member, in list order (the same order on any thread count).
     let (column_start, column_pair, pair_force) =
         (&list.column_start, &list.column_pair, &list.pair_force);
     force

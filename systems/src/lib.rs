@@ -33,6 +33,7 @@ pub mod gas;
 pub mod integrate;
 pub mod neighbour;
 pub mod parallel;
+pub mod renumber;
 pub mod state;
 
 pub use glam::DVec3;

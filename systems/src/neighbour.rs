@@ -4,12 +4,19 @@
 //! The list is stored in compressed rows: the partners j > i of particle i are
 //! `partner[row_start[i]..row_start[i+1]]`, sorted by j. Each entry carries the contact history of
 //! the pair ([`PairHistory`]), carried over across rebuilds, and the pair force of the current step
-//! ([`PairForce`]). The transpose (`column_start`, `column_pair`) lists, for every particle j, the
-//! pairs in which it is the second member, so that pair forces are gathered per particle in a fixed
-//! order without atomics (bit-identical on any thread count).
+//! ([`PairForce`]). The contact pass works in fixed chunks of rows ([`crate::parallel::CHUNK`]);
+//! a pair whose second member j lies in the chunk of its first member adds its force to j at
+//! once, the others leave it in their slot. The transpose (`column_start`, `column_pair`) lists,
+//! for every particle j, those cross-chunk pairs in which it is the second member, so that their
+//! forces are gathered per particle in a fixed order without atomics (bit-identical on any
+//! thread count).
+//!
+//! With `sort_every` set, a build also renumbers the particles in cell order first (as LAMMPS's
+//! `atom_modify sort`), so that neighbours sit close in memory: see [`crate::renumber`].
 
-use crate::parallel::{map_chunks, max_chunks};
-use crate::state::Particles;
+use crate::parallel::{CHUNK, map_chunks, max_chunks};
+use crate::renumber::{Permutation, renumber_world};
+use crate::state::{Clock, Particles};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -58,12 +65,39 @@ pub struct NeighbourList {
     pub builds: u64,
 }
 
+/// Renumbering in cell order (`neighbour_grid` parameter `sort_every`; the resource is present
+/// only when it is set): at the first list build at least `every` steps after the last one, and
+/// on the first step.
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellOrder {
+    /// Least interval between renumberings [steps].
+    pub every: u64,
+    /// Step of the last renumbering.
+    pub last: Option<u64>,
+}
+
+impl CellOrder {
+    /// True when the particles are to be renumbered before a list build at `step` (`rebuild`:
+    /// a build is due anyway).
+    fn due(&self, step: u64, rebuild: bool) -> bool {
+        match self.last {
+            None => true,
+            Some(last) => rebuild && step >= last + self.every,
+        }
+    }
+}
+
 impl NeighbourList {
     pub fn new(skin: f64) -> Self {
         NeighbourList {
             skin,
             ..Default::default()
         }
+    }
+
+    /// Edge of the grid cells: 2 R_max + skin [m], so that every listed pair is in adjacent cells.
+    fn cell_size(&self, p: &Particles) -> f64 {
+        2.0 * p.radius.iter().cloned().fold(0.0, f64::max) + self.skin
     }
 
     /// True when the list is empty or some particle moved more than skin/2 since the last build.
@@ -81,10 +115,7 @@ impl NeighbourList {
     /// pairs that were already listed.
     pub fn rebuild(&mut self, p: &Particles) {
         let n = p.len();
-        let grid = CellGrid::new(
-            p,
-            2.0 * p.radius.iter().cloned().fold(0.0, f64::max) + self.skin,
-        );
+        let grid = CellGrid::new(p, self.cell_size(p));
         let skin = self.skin;
         let old_valid = self.row_start.len() == n + 1;
         let (old_start, old_partner, old_history) = (&self.row_start, &self.partner, &self.history);
@@ -137,22 +168,40 @@ impl NeighbourList {
             partner.extend(partners);
             history.extend(histories);
         }
+        self.set_rows(p, row_start, partner, history);
+        self.reference_position.clone_from(&p.position);
+        self.builds += 1;
+    }
+
+    /// Installs the rows (`row_start`, `partner` sorted within each row, `history`) and derives
+    /// the transpose, the reduced radii and masses and the zeroed pair forces.
+    fn set_rows(
+        &mut self,
+        p: &Particles,
+        row_start: Vec<u32>,
+        partner: Vec<u32>,
+        history: Vec<PairHistory>,
+    ) {
+        let n = p.len();
+        let cross: Vec<(usize, usize)> = row_pairs(&row_start)
+            .filter(|&(i, k)| i / CHUNK != partner[k] as usize / CHUNK)
+            .map(|(_, k)| (k, partner[k] as usize))
+            .collect();
         self.column_start = vec![0; n + 1];
-        for &j in &partner {
-            self.column_start[j as usize + 1] += 1;
+        for &(_, j) in &cross {
+            self.column_start[j + 1] += 1;
         }
         for j in 0..n {
             self.column_start[j + 1] += self.column_start[j];
         }
         let mut fill = self.column_start.clone();
-        self.column_pair = vec![0; partner.len()];
-        for (k, &j) in partner.iter().enumerate() {
-            self.column_pair[fill[j as usize] as usize] = k as u32;
-            fill[j as usize] += 1;
+        self.column_pair = vec![0; cross.len()];
+        for &(k, j) in &cross {
+            self.column_pair[fill[j] as usize] = k as u32;
+            fill[j] += 1;
         }
         self.pair_force = vec![PairForce::default(); partner.len()];
-        self.reduced = (0..n)
-            .flat_map(|i| (row_start[i] as usize..row_start[i + 1] as usize).map(move |k| (i, k)))
+        self.reduced = row_pairs(&row_start)
             .map(|(i, k)| {
                 let j = partner[k] as usize;
                 Reduced {
@@ -164,8 +213,47 @@ impl NeighbourList {
         self.row_start = row_start;
         self.partner = partner;
         self.history = history;
-        self.reference_position.clone_from(&p.position);
-        self.builds += 1;
+    }
+
+    /// Carries the list over to the particle numbering `perm` (applied to `p` already): every
+    /// pair keeps its history, stored under its new first member (the tangential spring, the
+    /// force on that member, changes sign when the two swap places).
+    pub fn renumber(&mut self, perm: &Permutation, p: &Particles) {
+        let n = p.len();
+        if self.row_start.len() != n + 1 {
+            return;
+        }
+        let old_to_new = &perm.old_to_new;
+        let mut pairs: Vec<(u32, u32, PairHistory)> = row_pairs(&self.row_start)
+            .map(|(i, k)| {
+                let (a, b, h) = (
+                    old_to_new[i],
+                    old_to_new[self.partner[k] as usize],
+                    self.history[k],
+                );
+                if a < b {
+                    (a, b, h)
+                } else {
+                    let flipped = PairHistory {
+                        tangential_force: -h.tangential_force,
+                        ..h
+                    };
+                    (b, a, flipped)
+                }
+            })
+            .collect();
+        pairs.sort_unstable_by_key(|&(a, b, _)| (a, b));
+        let mut row_start = vec![0u32; n + 1];
+        for &(a, _, _) in &pairs {
+            row_start[a as usize + 1] += 1;
+        }
+        for i in 0..n {
+            row_start[i + 1] += row_start[i];
+        }
+        let partner = pairs.iter().map(|&(_, b, _)| b).collect();
+        let history = pairs.into_iter().map(|(_, _, h)| h).collect();
+        self.set_rows(p, row_start, partner, history);
+        perm.gather(&mut self.reference_position);
     }
 
     /// The ongoing contacts held by each particle, for the component mirror.
@@ -186,6 +274,14 @@ impl NeighbourList {
             })
             .collect()
     }
+}
+
+/// The (row i, slot k) of every listed pair, in list order.
+fn row_pairs(row_start: &[u32]) -> impl Iterator<Item = (usize, usize)> + '_ {
+    row_start
+        .windows(2)
+        .enumerate()
+        .flat_map(|(i, w)| (w[0] as usize..w[1] as usize).map(move |k| (i, k)))
 }
 
 /// A uniform cell grid over the particles' bounding box, particles sorted by cell.
@@ -248,6 +344,12 @@ impl CellGrid {
         grid
     }
 
+    /// The particle indices in cell order (cells x-fastest, then y, then z; index order within
+    /// a cell).
+    pub fn cell_order(self) -> Vec<u32> {
+        self.items
+    }
+
     fn coords(&self, x: DVec3) -> [usize; 3] {
         let r = (x - self.origin) * self.inv_cell;
         [0, 1, 2].map(|k| (r[k].max(0.0) as usize).min(self.dims[k] - 1))
@@ -277,9 +379,23 @@ impl CellGrid {
     }
 }
 
-/// System: rebuilds the neighbour list when needed.
-pub fn neighbour_grid(mut list: ResMut<NeighbourList>, p: Res<Particles>) {
-    if list.needs_rebuild(&p) {
-        list.rebuild(&p);
+/// System: renumbers the particles in cell order when due ([`CellOrder`]), then rebuilds the
+/// neighbour list when needed (always after a renumbering, so the list follows the new order).
+pub fn neighbour_grid(world: &mut World) {
+    let step = world.resource::<Clock>().step;
+    let list = world.resource::<NeighbourList>();
+    let p = world.resource::<Particles>();
+    let rebuild = list.needs_rebuild(p);
+    if let Some(order) = world.get_resource::<CellOrder>()
+        && order.due(step, rebuild)
+    {
+        let perm = Permutation::new(CellGrid::new(p, list.cell_size(p)).cell_order());
+        renumber_world(world, &perm);
+        world.resource_mut::<CellOrder>().last = Some(step);
+    } else if !rebuild {
+        return;
     }
+    world.resource_scope(|world, mut list: Mut<NeighbourList>| {
+        list.rebuild(world.resource::<Particles>())
+    });
 }

@@ -1,5 +1,6 @@
-//! The hot state of a run: dense arrays indexed 0..n in a stable order, plus the tables they
-//! refer to. All SI units.
+//! The hot state of a run: dense arrays indexed 0..n, plus the tables they refer to. All SI
+//! units. The index of a particle may change between steps (renumbering in cell order,
+//! [`crate::renumber`]); its `id` never does.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -103,9 +104,9 @@ pub struct StiffnessFactor(pub f64);
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Gravity(pub DVec3);
 
-/// Particle state as a struct of arrays, index i = 0..n in a stable order (the order of
-/// insertion or of the input file). `force` and `torque` accumulate during a step and are reset
-/// by the integrator.
+/// Particle state as a struct of arrays, index i = 0..n: the order of insertion or of the input
+/// file, or cell order once the neighbour system renumbers (`sort_every`; the `id` follows its
+/// particle). `force` and `torque` accumulate during a step and are reset by the integrator.
 #[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Particles {
     /// Stable identifier (from the input file, or 1..=n on insertion).

@@ -1,8 +1,11 @@
 //! Criterion benchmarks of the DEM step on the anchors' reference bed (../shared/bench/bed.csv,
 //! 2500 spheres; scenarios/bench/contacts.ron), on 1 and 2 threads, and of the ECS bookkeeping
 //! alone: a schedule of the same shape (four systems over the same resources, single-threaded
-//! executor, the same clock update) whose systems do no physics. Bookkeeping share of the step =
-//! `schedule_only` / `contacts_2500`.
+//! executor, the same clock update) whose systems do no physics, and the renumbering of the whole
+//! world (`renumber_2500`: the gather of every per-particle array and of the contact list, which
+//! `neighbour_grid` does at most every `sort_every` steps; two per iteration, reversed order then
+//! cell order, so that data moves each time). Bookkeeping share of the step =
+//! (`schedule_only` + `renumber_2500` / 2 / sort_every) / `contacts_2500`.
 //!
 //! `cargo bench --bench dem_step`
 
@@ -10,7 +13,8 @@ use bevy_ecs::prelude::*;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::path::Path;
 use triboflow::scenario::Scenario;
-use triboflow::systems::neighbour::NeighbourList;
+use triboflow::systems::neighbour::{CellGrid, NeighbourList};
+use triboflow::systems::renumber::{Permutation, renumber_world};
 use triboflow::systems::state::{Clock, ContactStats, Particles};
 use triboflow::{Registry, Simulation};
 
@@ -41,7 +45,7 @@ fn dem_step(c: &mut Criterion) {
     schedule.set_executor(bevy_ecs::schedule::SingleThreadedExecutor::new());
     schedule.add_systems(
         (
-            |_l: ResMut<NeighbourList>, _p: Res<Particles>| {},
+            |_w: &mut World| {},
             |_c: Res<Clock>,
              _l: ResMut<NeighbourList>,
              _p: ResMut<Particles>,
@@ -56,6 +60,18 @@ fn dem_step(c: &mut Criterion) {
         b.iter(|| {
             schedule.run(world);
             world.resource_mut::<Clock>().step += 1;
+        })
+    });
+    let reversed = Permutation::new((0..n as u32).rev().collect());
+    group.bench_function("renumber_2500", |b| {
+        b.iter(|| {
+            renumber_world(world, &reversed);
+            let p = world.resource::<Particles>();
+            let cell = 2.0 * p.radius.iter().cloned().fold(0.0, f64::max);
+            renumber_world(
+                world,
+                &Permutation::new(CellGrid::new(p, cell).cell_order()),
+            );
         })
     });
     group.finish();

@@ -32,7 +32,8 @@
 //! divider: bit-level seed and Newton steps). It runs 4 pairs at a time with AVX2 (+FMA),
 //! detected at run time, else portable code of the same bits; 8 at a time with AVX-512 on
 //! request (see `RowKernel::detect`). Each vector kernel gives the same bits as the portable code
-//! of its lane count.
+//! of its lane count, and has a planar variant that skips the z terms (all exactly zero) when
+//! every record has the same z.
 
 use crate::EPSILON_0;
 use crate::parallel::split_at_bounds;
@@ -529,14 +530,19 @@ impl RowKernel {
         planar: bool,
         window: &mut [Quad],
     ) {
-        let _ = planar;
         match self {
             RowKernel::Portable4 => row_forces::<4>(record, row, a, base, rc2, window),
             RowKernel::Portable8 => row_forces::<8>(record, row, a, base, rc2, window),
             // SAFETY: the features were detected at run time; `row` holds slots < record.len()
             // whose offsets from `base` (and a's) index the window (see `coulomb_forces`).
             #[cfg(target_arch = "x86_64")]
-            RowKernel::Avx2 => unsafe { avx2::row_forces(record, row, a, base, rc2, window) },
+            RowKernel::Avx2 if planar => unsafe {
+                avx2::row_forces::<true>(record, row, a, base, rc2, window)
+            },
+            #[cfg(target_arch = "x86_64")]
+            RowKernel::Avx2 => unsafe {
+                avx2::row_forces::<false>(record, row, a, base, rc2, window)
+            },
             #[cfg(target_arch = "x86_64")]
             RowKernel::Avx512 if planar => unsafe {
                 avx512::row_forces::<true>(record, row, a, base, rc2, window)
@@ -646,13 +652,14 @@ mod avx2 {
         y
     }
 
-    /// [`super::row_forces`]`::<4>` on 4-wide vectors.
+    /// [`super::row_forces`]`::<4>` on 4-wide vectors. `PLANAR`: all records have the same z,
+    /// so the z terms (all exactly zero) are skipped, with identical results.
     ///
     /// # Safety
     /// The CPU must have AVX2 and FMA; every slot of `row` must index `record`, and `slot - base`
     /// (also for `a`) must index `window`.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn row_forces(
+    pub(super) unsafe fn row_forces<const PLANAR: bool>(
         record: &[Quad],
         row: &[u32],
         a: usize,
@@ -686,10 +693,17 @@ mod avx2 {
                 let t2 = _mm256_unpacklo_pd(r2, r3); // x2 x3 z2 z3
                 let t3 = _mm256_unpackhi_pd(r2, r3); // y2 y3 q2 q3
                 let dx = _mm256_sub_pd(_mm256_permute2f128_pd(t0, t2, 0x20), xa);
-                let dz = _mm256_sub_pd(_mm256_permute2f128_pd(t0, t2, 0x31), za);
                 let dy = _mm256_sub_pd(_mm256_permute2f128_pd(t1, t3, 0x20), ya);
                 let q = _mm256_permute2f128_pd(t1, t3, 0x31);
-                let d2 = _mm256_fmadd_pd(dz, dz, _mm256_fmadd_pd(dy, dy, _mm256_mul_pd(dx, dx)));
+                let d2 = _mm256_fmadd_pd(dy, dy, _mm256_mul_pd(dx, dx));
+                // Planar: dz = 0 exactly, fma(0, 0, d2) = d2 and the z force is +-0, which
+                // leaves the (zero) z sums unchanged.
+                let (dz, d2) = if PLANAR {
+                    (zero, d2)
+                } else {
+                    let dz = _mm256_sub_pd(_mm256_permute2f128_pd(t0, t2, 0x31), za);
+                    (dz, _mm256_fmadd_pd(dz, dz, d2))
+                };
                 let y = inv_sqrt(d2);
                 let s = _mm256_mul_pd(_mm256_mul_pd(qa, q), _mm256_mul_pd(_mm256_mul_pd(y, y), y));
                 let inside = _mm256_and_pd(
@@ -697,18 +711,19 @@ mod avx2 {
                     _mm256_cmp_pd(d2, zero, _CMP_GT_OQ),
                 );
                 let s = _mm256_and_pd(s, inside);
-                let (fx, fy, fz) = (
-                    _mm256_mul_pd(s, dx),
-                    _mm256_mul_pd(s, dy),
-                    _mm256_mul_pd(s, dz),
-                );
+                let (fx, fy) = (_mm256_mul_pd(s, dx), _mm256_mul_pd(s, dy));
                 ax = _mm256_add_pd(ax, fx);
                 ay = _mm256_add_pd(ay, fy);
-                az = _mm256_add_pd(az, fz);
+                let (u2, u3) = if PLANAR {
+                    (zero, zero)
+                } else {
+                    let fz = _mm256_mul_pd(s, dz);
+                    az = _mm256_add_pd(az, fz);
+                    // fz0 0 fz2 0, fz1 0 fz3 0
+                    (_mm256_unpacklo_pd(fz, zero), _mm256_unpackhi_pd(fz, zero))
+                };
                 let u0 = _mm256_unpacklo_pd(fx, fy); // fx0 fy0 fx2 fy2
                 let u1 = _mm256_unpackhi_pd(fx, fy); // fx1 fy1 fx3 fy3
-                let u2 = _mm256_unpacklo_pd(fz, zero); // fz0 0 fz2 0
-                let u3 = _mm256_unpackhi_pd(fz, zero); // fz1 0 fz3 0
                 for (slot, v) in [
                     (b[0], _mm256_permute2f128_pd(u0, u2, 0x20)),
                     (b[1], _mm256_permute2f128_pd(u1, u3, 0x20)),

@@ -126,6 +126,13 @@ enum Command {
 pub fn main_with(registry: Arc<Registry>) -> ExitCode {
     match dispatch(Cli::parse(), &registry) {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader closed the pipe (`triboflow bench ... | head -1`): nothing left to say.
+        Err(e)
+            if e.downcast_ref::<std::io::Error>()
+                .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -152,6 +159,13 @@ pub fn load_scenario(
     }
     loaded.validate()?;
     Ok(loaded)
+}
+
+/// Writes one line to stdout; unlike `println!`, a closed pipe is an error (which ends the
+/// command quietly, see [`main_with`]), not a panic.
+fn say(line: impl std::fmt::Display) -> std::io::Result<()> {
+    use std::io::Write;
+    writeln!(std::io::stdout().lock(), "{line}")
 }
 
 fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
@@ -182,7 +196,7 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             let loaded = load_scenario(&file, &set, None, registry)?;
             let sim = Simulation::new(&loaded)?;
             let c = sim.clock();
-            println!(
+            say(format_args!(
                 "{}: ok — scenario `{}`, {} particles, dt = {:.3e} s, {} steps to {} s, systems: {}",
                 file.display(),
                 loaded.scenario.name,
@@ -197,7 +211,7 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
                     .map(|s| s.name.as_str())
                     .collect::<Vec<_>>()
                     .join(" -> ")
-            );
+            ))?;
             Ok(())
         }
         Command::Resume {
@@ -241,13 +255,15 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             let n = sim.particles().len() as f64;
             let rate = steps as f64 * n / seconds;
             let name = &loaded.scenario.name;
-            println!("bench={name} threads={threads} particle_steps_per_s={rate:.4e}");
+            say(format_args!(
+                "bench={name} threads={threads} particle_steps_per_s={rate:.4e}"
+            ))?;
             let duration = loaded.scenario.duration;
             let total_steps = (duration / sim.clock().dt).ceil();
-            println!(
+            say(format_args!(
                 "bench={name} threads={threads} projected_hours={:.3} duration_s={duration} steps={total_steps:.3e}",
                 total_steps * n / rate / 3600.0
-            );
+            ))?;
             let list = sim
                 .world
                 .resource::<triboflow::systems::neighbour::NeighbourList>();
@@ -287,12 +303,12 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
                 progress: !quiet && std::io::stderr().is_terminal(),
             };
             for line in crate::study::study(&dir, registry, &opts)? {
-                println!("{line}");
+                say(line)?;
             }
             Ok(())
         }
         Command::Systems => {
-            print!("{}", registry.describe());
+            say(registry.describe().trim_end())?;
             Ok(())
         }
         Command::Report {
@@ -305,11 +321,11 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
                 &out,
                 &crate::report::ReportOptions { times },
             )?;
-            println!("{summary:?}");
+            say(format_args!("{summary:?}"))?;
             Ok(())
         }
         Command::Umf { run_dir } => {
-            print!("{}", umf(&run_dir)?);
+            say(umf(&run_dir)?.trim_end())?;
             Ok(())
         }
     }
@@ -369,7 +385,7 @@ fn execute(sim: &mut Simulation, dir: &Path, threads: Option<usize>, quiet: bool
         opts.threads = t.max(1);
     }
     let summary = run(sim, &dir, &opts)?;
-    print!("{}", summary_text(sim, &summary));
+    say(summary_text(sim, &summary).trim_end())?;
     Ok(())
 }
 

@@ -49,8 +49,9 @@ impl Permutation {
         self.new_to_old.is_empty()
     }
 
-    /// Reorders per-particle values: v[k] becomes the old v[new_to_old[k]]. A vector of another
-    /// length (state not sized yet, e.g. a force store before its first update) is left alone.
+    /// Reorders per-particle values: `v[k]` becomes the old `v[new_to_old[k]]`. A vector of
+    /// another length (state not sized yet, e.g. a force store before its first update) is left
+    /// alone.
     pub fn gather<T: Clone>(&self, v: &mut Vec<T>) {
         self.gather_blocks(v, 1);
     }

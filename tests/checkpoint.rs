@@ -23,20 +23,19 @@ const SCENARIO: &str = r#"Scenario(
     time_step: RayleighFraction(0.3),
     duration: 0.01,
     systems: [
-        (name: "neighbour_grid", params: (sort_every: Some(1000))),
-        (name: "hertz_mindlin", params: (restitution: Some(0.9))),
-        (name: "condenser_charging"),
-        (name: "coulomb_cutoff", every: 10),
-        (name: "image_force", every: 10),
-        (name: "porosity"),
-        (name: "di_felice_drag"),
-        (name: "gas", params: (cells: (3, 15, 1), inlet_velocity: 0.1)),
-        (name: "gravity"),
-        (name: "integration"),
+        {systems}
         (name: "diagnostics", every: 250),
     ],
     output: (snapshot_interval: Some(0.0025), checkpoint_steps: Some(3000)),
 )"#;
+
+/// The small coupled chargeable case of every test here.
+fn scenario() -> String {
+    SCENARIO.replace(
+        "{systems}",
+        &common::coupled_chargeable_systems("(sort_every: Some(1000))", 0.1),
+    )
+}
 
 const FILES: [&str; 2] = ["timeseries.csv", "final_state.csv"];
 
@@ -65,12 +64,12 @@ fn uninterrupted(base: &Path, scenario: &str) -> Vec<String> {
 #[test]
 fn stopped_and_resumed_run_equals_uninterrupted_run() {
     let base = common::temp_dir();
-    let reference = uninterrupted(base.path(), SCENARIO);
+    let reference = uninterrupted(base.path(), &scenario());
     assert!(
         reference[0].contains("positive_charge") && reference[0].contains("pressure_drop"),
         "the case must be coupled and chargeable"
     );
-    let mut sim = common::build(SCENARIO, base.path().to_path_buf());
+    let mut sim = common::build(&scenario(), base.path().to_path_buf());
     let out = RunDir::create(&base.path().join("split")).unwrap();
     let s = run(
         &mut sim,
@@ -123,7 +122,7 @@ fn stopped_and_resumed_run_equals_uninterrupted_run() {
 fn killed_process_resumes_to_the_same_result() {
     let base = common::temp_dir();
     // ~150k steps with a checkpoint every 20k: several checkpoints to kill after.
-    let scenario = SCENARIO.replace("duration: 0.01", "duration: 0.05");
+    let scenario = scenario().replace("duration: 0.01", "duration: 0.05");
     let reference = uninterrupted(base.path(), &scenario);
     std::fs::write(base.path().join("resume.ron"), &scenario).unwrap();
     let exe = env!("CARGO_BIN_EXE_triboflow");
@@ -169,7 +168,7 @@ fn killed_process_resumes_to_the_same_result() {
 #[test]
 fn corrupted_or_incompatible_checkpoints_are_refused() {
     let base = common::temp_dir();
-    let mut sim = common::build(SCENARIO, base.path().to_path_buf());
+    let mut sim = common::build(&scenario(), base.path().to_path_buf());
     let out = RunDir::create(&base.path().join("run")).unwrap();
     run(
         &mut sim,

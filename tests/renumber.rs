@@ -29,18 +29,10 @@ fn scenario(neighbour: &str, inlet: f64) -> String {
     time_step: RayleighFraction(0.3),
     duration: 1.0,
     systems: [
-        (name: "neighbour_grid", params: {neighbour}),
-        (name: "hertz_mindlin", params: (restitution: Some(0.9))),
-        (name: "condenser_charging"),
-        (name: "coulomb_cutoff", every: 10),
-        (name: "image_force", every: 10),
-        (name: "porosity"),
-        (name: "di_felice_drag"),
-        (name: "gas", params: (cells: (3, 15, 1), inlet_velocity: {inlet:e})),
-        (name: "gravity"),
-        (name: "integration"),
+        {systems}
     ],
 )"#,
+        systems = common::coupled_chargeable_systems(neighbour, inlet),
         species = common::CHARGEABLE_SPECIES
     )
 }

@@ -38,6 +38,25 @@ impl Default for Case<'_> {
     }
 }
 
+/// The system entries of a small coupled chargeable bed (contacts with restitution 0.9,
+/// charging, Coulomb and image forces every 10 steps, gas on a 3 x 15 grid at the superficial
+/// velocity `inlet` [m/s]), without diagnostics; `neighbour` is the `neighbour_grid` entry's
+/// parameters.
+pub fn coupled_chargeable_systems(neighbour: &str, inlet: f64) -> String {
+    format!(
+        r#"(name: "neighbour_grid", params: {neighbour}),
+        (name: "hertz_mindlin", params: (restitution: Some(0.9))),
+        (name: "condenser_charging"),
+        (name: "coulomb_cutoff", every: 10),
+        (name: "image_force", every: 10),
+        (name: "porosity"),
+        (name: "di_felice_drag"),
+        (name: "gas", params: (cells: (3, 15, 1), inlet_velocity: {inlet:e})),
+        (name: "gravity"),
+        (name: "integration"),"#
+    )
+}
+
 /// A temporary directory that lives as long as the value.
 pub fn temp_dir() -> tempfile::TempDir {
     tempfile::tempdir().expect("temp dir")

@@ -1,4 +1,8 @@
 //! The command line: `triboflow run | check | resume | systems | bench | study | report | umf`.
+//!
+//! clap prints the doc comments of the arguments as `--help` text verbatim, so their units stay
+//! written `[s]` (not the `\[s\]` that rustdoc would want).
+#![allow(rustdoc::broken_intra_doc_links)]
 
 use crate as triboflow;
 use crate::registry::Registry;

@@ -311,7 +311,7 @@ pub fn write_step_index(dir: &Path, prefix: &str, dt: f64) -> Result<()> {
 }
 
 /// Writes the ParaView file-series file `dir/<stem>.vtk.series` (JSON, `file-series-version`
-/// 1.0) listing the files `<stem>_<STEP>.vtk` of `dir` with their times [s]: opening it in
+/// 1.0) listing the files `<stem>_<STEP>.vtk` of `dir` with their times \[s\]: opening it in
 /// ParaView loads the files as one time series at the simulated times.
 pub fn write_vtk_series(dir: &Path, stem: &str, dt: f64) -> Result<()> {
     let prefix = format!("{stem}_");

@@ -30,7 +30,7 @@ pub struct Scenario {
     pub walls: Vec<WallSpec>,
     pub particles: ParticleSource,
     pub time_step: TimeStep,
-    /// Simulated time to run [s].
+    /// Simulated time to run \[s\].
     pub duration: f64,
     #[serde(default)]
     pub stop_when: Vec<StopCondition>,
@@ -59,11 +59,11 @@ pub enum DimensionSpec {
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ColumnSpec {
-    /// x extent [m].
+    /// x extent \[m\].
     pub width: f64,
-    /// y extent [m] (gravity along -y).
+    /// y extent \[m\] (gravity along -y).
     pub height: f64,
-    /// z extent [m] (quasi-2D: gas-cell depth D).
+    /// z extent \[m\] (quasi-2D: gas-cell depth D).
     pub depth: f64,
 }
 
@@ -71,7 +71,7 @@ pub struct ColumnSpec {
 #[serde(deny_unknown_fields)]
 pub struct MaterialSpec {
     pub name: String,
-    /// E [Pa]
+    /// E \[Pa\]
     pub youngs_modulus: f64,
     /// nu [-]
     pub poisson_ratio: f64,
@@ -80,7 +80,7 @@ pub struct MaterialSpec {
     /// mu [-]
     #[serde(default = "default_friction")]
     pub friction: f64,
-    /// phi [V]
+    /// phi \[V\]
     #[serde(default)]
     pub work_function: f64,
 }
@@ -94,7 +94,7 @@ fn default_friction() -> f64 {
 pub struct SpeciesSpec {
     pub name: String,
     pub material: String,
-    /// R [m]
+    /// R \[m\]
     pub radius: f64,
     /// Share of the inserted particles (the shares sum to 1).
     #[serde(default = "one")]
@@ -149,7 +149,7 @@ pub struct Region {
 
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub enum TimeStep {
-    /// dt [s].
+    /// dt \[s\].
     Fixed(f64),
     /// A fraction of the smallest species' Rayleigh step (at the dynamics' stiffness).
     RayleighFraction(f64),
@@ -157,7 +157,7 @@ pub enum TimeStep {
 
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub enum StopCondition {
-    /// Stop once the largest particle speed is below `speed` [m/s], not before `after` [s].
+    /// Stop once the largest particle speed is below `speed` [m/s], not before `after` \[s\].
     MaxSpeedBelow { speed: f64, after: f64 },
 }
 

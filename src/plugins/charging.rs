@@ -107,10 +107,10 @@ impl SystemPlugin for CondenserCharging {
     }
 }
 
-/// Columns `positive_charge`, `negative_charge`, `net_charge`, `charge_to_ground` [C] (with
+/// Columns `positive_charge`, `negative_charge`, `net_charge`, `charge_to_ground` \[C\] (with
 /// `net_charge + charge_to_ground` conserved: `charge_to_ground` is everything that left the
 /// particles, i.e. also breakdown and relaxation losses, which `charge_dissipated` shows alone
-/// when they are on), and `mean_charge_<species>` [C] per species.
+/// when they are on), and `mean_charge_<species>` \[C\] per species.
 fn add_charge_observables(ctx: &mut Install, dissipation: bool) {
     ctx.add_observable("positive_charge", |w| {
         charging::positive_charge(w.resource::<Particles>())
@@ -141,7 +141,7 @@ fn add_charge_observables(ctx: &mut Install, dissipation: bool) {
     }
 }
 
-/// Largest particle radius of the species table [m].
+/// Largest particle radius of the species table \[m\].
 fn max_radius(ctx: &Install) -> f64 {
     ctx.world
         .resource::<SpeciesTable>()
@@ -205,14 +205,14 @@ impl SystemPlugin for ImageForce {
 }
 
 /// `initial_charge`: sets every particle's charge once, when the run starts (a resumed run keeps
-/// its checkpointed charges): `odd_ids` [C] on particles with odd ids, `even_ids` [C] on even ids
+/// its checkpointed charges): `odd_ids` \[C\] on particles with odd ids, `even_ids` \[C\] on even ids
 /// (the benchmark's +-1e-12 C). Overrides a `charge` column of the particle CSV.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct InitialCharge {
-    /// Charge of the particles with odd ids [C].
+    /// Charge of the particles with odd ids \[C\].
     pub odd_ids: f64,
-    /// Charge of the particles with even ids [C].
+    /// Charge of the particles with even ids \[C\].
     pub even_ids: f64,
 }
 
@@ -267,9 +267,9 @@ pub struct MultiRateRow {
     pub force_error_max: f64,
     /// Time-averaged granular temperature [m^2/s^2] of the run with this period.
     pub granular_temperature: f64,
-    /// Time-averaged bed height [m] of the run with this period.
+    /// Time-averaged bed height \[m\] of the run with this period.
     pub bed_height: f64,
-    /// Total positive charge [C] at the end of the run with this period.
+    /// Total positive charge \[C\] at the end of the run with this period.
     pub positive_charge: f64,
 }
 

@@ -54,10 +54,10 @@ pub fn add_core_observables(world: &mut World) {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NeighbourGrid {
-    /// Verlet skin [m]; default 0.1 of the smallest particle diameter.
+    /// Verlet skin \[m\]; default 0.1 of the smallest particle diameter.
     pub skin: Option<f64>,
     /// Renumber the particles in cell order at the first list build at least this many steps
-    /// after the previous renumbering, and on the first step [steps]; `None`: input order.
+    /// after the previous renumbering, and on the first step \[steps\]; `None`: input order.
     pub sort_every: Option<u64>,
 }
 
@@ -202,7 +202,7 @@ impl SystemPlugin for Integration {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Diagnostics {
-    /// Sampling interval [s] of simulated time; overrides `every` when set.
+    /// Sampling interval \[s\] of simulated time; overrides `every` when set.
     pub interval: Option<f64>,
 }
 

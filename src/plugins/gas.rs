@@ -226,7 +226,7 @@ impl SystemPlugin for GasParams {
     }
 }
 
-/// Weight of the particles per column cross-section, sum m_p |g| / (width depth) [Pa]: the
+/// Weight of the particles per column cross-section, sum m_p |g| / (width depth) \[Pa\]: the
 /// pressure drop of a fully fluidized bed (48.1 Pa for the reference study).
 pub fn bed_weight_pressure(w: &World) -> f64 {
     let p = w.resource::<Particles>();
@@ -235,9 +235,9 @@ pub fn bed_weight_pressure(w: &World) -> f64 {
     p.mass.iter().sum::<f64>() * g / (column.width * column.depth)
 }
 
-/// Writes the gas field as a legacy ASCII VTK RECTILINEAR_GRID with CELL_DATA `pressure` [Pa],
+/// Writes the gas field as a legacy ASCII VTK RECTILINEAR_GRID with CELL_DATA `pressure` \[Pa\],
 /// `gas_velocity` [m/s] (cell-centred interstitial), `porosity`, `gas_density` [kg/m^3] and
-/// `momentum_source` [N], atomically (to `path.tmp`, then renamed to `path`; see
+/// `momentum_source` \[N\], atomically (to `path.tmp`, then renamed to `path`; see
 /// [`crate::output::write_atomic`]). Quasi-2D grids span z in [-D/2, D/2] around the particle
 /// plane.
 pub fn write_gas_vtk(field: &GasField, column: &Column, path: &Path) -> Result<()> {
@@ -312,7 +312,7 @@ pub fn write_gas_snapshot(world: &World, run_dir: &Path, step: u64) -> Result<()
 pub struct UmfPoint {
     /// Mean superficial velocity of the window [m/s].
     pub velocity: f64,
-    /// Mean pressure drop [Pa].
+    /// Mean pressure drop \[Pa\].
     pub pressure_drop: f64,
     /// +1 on the increasing leg, -1 on the decreasing leg.
     pub direction: i8,
@@ -324,11 +324,11 @@ pub struct UmfPoint {
 #[derive(Clone, Debug, PartialEq)]
 pub struct UmfCurve {
     pub points: Vec<UmfPoint>,
-    /// Bed weight per cross-section (time-series column `bed_weight_pressure`) [Pa].
+    /// Bed weight per cross-section (time-series column `bed_weight_pressure`) \[Pa\].
     pub weight_pressure: f64,
-    /// Pressure drop at v_g = 0 (the gas head), mean of the first samples [Pa].
+    /// Pressure drop at v_g = 0 (the gas head), mean of the first samples \[Pa\].
     pub head: f64,
-    /// Plateau: weight pressure plus head [Pa].
+    /// Plateau: weight pressure plus head \[Pa\].
     pub plateau: f64,
     /// Packed-bed fit dp = head + slope v_g of each leg [Pa s/m] (`None` without enough points).
     pub slope_up: Option<f64>,

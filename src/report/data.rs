@@ -87,7 +87,7 @@ impl Csv {
 /// What `scenario.ron` tells the report: the scenario name and the column size.
 pub(super) struct Scenario {
     pub name: Option<String>,
-    /// Column width (x) and height (y) [m].
+    /// Column width (x) and height (y) \[m\].
     pub column: Option<(f64, f64)>,
 }
 
@@ -211,7 +211,7 @@ impl TimeSeries {
 #[derive(Clone)]
 pub(super) struct Frame {
     pub step: u64,
-    /// [s]; `None` if `index.csv` is absent or does not list the step.
+    /// \[s\]; `None` if `index.csv` is absent or does not list the step.
     pub time: Option<f64>,
     pub path: PathBuf,
 }
@@ -282,7 +282,7 @@ pub(super) fn pick(frames: &[Frame], times: Option<&[f64]>) -> Vec<Frame> {
     chosen
 }
 
-/// One particle of a snapshot, in the x-y plane: position and radius [m], charge [C].
+/// One particle of a snapshot, in the x-y plane: position and radius \[m\], charge \[C\].
 pub(super) struct Particle {
     pub x: f64,
     pub y: f64,
@@ -309,9 +309,9 @@ pub(super) fn read_particles(path: &Path) -> Result<Vec<Particle>> {
 
 /// A surface charge density map [C/m^2] on a regular grid of cells.
 pub(super) struct ChargeMap {
-    /// Cell size [m] along x and y.
+    /// Cell size \[m\] along x and y.
     pub cell: (f64, f64),
-    /// Cell centres [m].
+    /// Cell centres \[m\].
     pub x: Vec<f64>,
     pub y: Vec<f64>,
     pub positive: Vec<f64>,

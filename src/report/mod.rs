@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 /// What to draw.
 #[derive(Clone, Debug, Default)]
 pub struct ReportOptions {
-    /// Times [s] of the charge-density maps and bed pictures (the nearest snapshot/map to each
+    /// Times \[s\] of the charge-density maps and bed pictures (the nearest snapshot/map to each
     /// is drawn); `None`: the run's middle and last snapshot/map (also used for a run whose
     /// `index.csv` is missing, as its frame times are then unknown).
     pub times: Option<Vec<f64>>,
@@ -82,7 +82,7 @@ struct Run {
     name: String,
     /// `name` with characters unsafe in file names replaced by `_`.
     stem: String,
-    /// Column width and height [m], from `scenario.ron`.
+    /// Column width and height \[m\], from `scenario.ron`.
     column: Option<(f64, f64)>,
     series: Option<TimeSeries>,
     snapshots: Vec<Frame>,
@@ -249,7 +249,7 @@ fn run_figures(
     Ok(())
 }
 
-/// Height [m] of a bed picture of a column `w` x `h`: 1.1 x the highest particle top, so that the
+/// Height \[m\] of a bed picture of a column `w` x `h`: 1.1 x the highest particle top, so that the
 /// bed fills the picture, but at least the width and at most the column.
 fn picture_height(particles: &[data::Particle], w: f64, h: f64) -> f64 {
     let top = particles.iter().map(|p| p.y + p.radius).fold(0.0, f64::max);
@@ -327,7 +327,7 @@ fn end_of_run_table(runs: &[Run]) -> String {
     md
 }
 
-/// The x and y extent of the particles including their radii [m], `None` if there are none.
+/// The x and y extent of the particles including their radii \[m\], `None` if there are none.
 fn extent(particles: &[data::Particle]) -> Option<((f64, f64), (f64, f64))> {
     let lo_hi = |f: &dyn Fn(&data::Particle) -> (f64, f64)| {
         particles
@@ -359,7 +359,7 @@ fn when(frame: &Frame) -> String {
     }
 }
 
-/// `t` [s] with 6 decimals, trailing zeros dropped.
+/// `t` \[s\] with 6 decimals, trailing zeros dropped.
 fn trimmed_time(t: f64) -> String {
     let s = format!("{t:.6}");
     s.trim_end_matches('0').trim_end_matches('.').to_string()

@@ -78,14 +78,14 @@ type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 /// A line of a time-series figure.
 pub(super) struct Curve {
     pub label: String,
-    /// (time [s], value) pairs.
+    /// (time \[s\], value) pairs.
     pub points: Vec<(f64, f64)>,
     pub color: RGBColor,
     /// Index of the run, selecting its dash pattern.
     pub run: usize,
 }
 
-/// Draws `curves` against time (x axis "time [s]", y axis `y_desc`) into `path`, with a
+/// Draws `curves` against time (x axis "time \[s\]", y axis `y_desc`) into `path`, with a
 /// legend right of the plot naming each curve.
 pub(super) fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> Result<()> {
     render(path, |root| {
@@ -199,7 +199,7 @@ fn heat_map(
 }
 
 /// Draws the particles of a snapshot into `path` as filled discs at their true size in the
-/// x-y plane, over `domain` ((x0, x1), (y0, y1)) [m], axes in mm with the aspect ratio kept.
+/// x-y plane, over `domain` ((x0, x1), (y0, y1)) \[m\], axes in mm with the aspect ratio kept.
 /// Coloured by charge: positive red, negative blue, the intensity by |q| relative to the
 /// largest |q| of the snapshot, with a colour bar in C; all grey if no particle is charged.
 pub(super) fn bed(

@@ -3,14 +3,14 @@
 //! Over a contact between bodies i and j the charge moved from i to j is
 //!
 //! ```text
-//! dq = k_s dS dV,        q_i -= dq,  q_j += dq                      [C]
-//! dV = (phi_i - phi_j) - V'                                          [V]
+//! dq = k_s dS dV,        q_i -= dq,  q_j += dq                      \[C\]
+//! dV = (phi_i - phi_j) - V'                                          \[V\]
 //! particle-particle:         V' = (z_pp / eps0) (q_j/A_j - q_i/A_i)
 //! particle-conducting wall:  V' = -(xi z_pw / eps0) q_i/A_i
 //! ```
 //!
 //! with A = 4 pi R^2 the particle's surface area, k_s [C m^-2 V^-1] the transfer coefficient,
-//! z_pp, z_pw [m] the cut-off gaps and xi [-] the wall factor. The higher work function charges
+//! z_pp, z_pw \[m\] the cut-off gaps and xi [-] the wall factor. The higher work function charges
 //! negative, and V' is signed so that the induced potential opposes further transfer.
 //!
 //! Timings ([`ChargingTiming`]):
@@ -58,9 +58,9 @@ pub enum ChargingTiming {
 pub struct CondenserCharging {
     /// Charge transfer coefficient k_s [C m^-2 V^-1].
     pub k_s: f64,
-    /// Particle-particle cut-off gap z_pp [m].
+    /// Particle-particle cut-off gap z_pp \[m\].
     pub z_pp: f64,
-    /// Particle-wall cut-off gap z_pw [m].
+    /// Particle-wall cut-off gap z_pw \[m\].
     pub z_pw: f64,
     /// Wall factor xi [-] of the particle-conducting wall induced potential.
     pub xi: f64,
@@ -70,7 +70,7 @@ pub struct CondenserCharging {
     pub breakdown: bool,
     /// Breakdown surface charge density sigma_max [C/m^2] (used when `breakdown`).
     pub sigma_max: f64,
-    /// Charge relaxation time tau [s]; `None` = no relaxation.
+    /// Charge relaxation time tau \[s\]; `None` = no relaxation.
     pub relaxation_time: Option<f64>,
     /// Extra factor [-] on every contact area before the transfer (default 1). With a softened
     /// stiffness (scenario `stiffness_factor` f < 1) the `condenser_charging` system multiplies it
@@ -98,14 +98,14 @@ impl Default for CondenserCharging {
 /// Where charge that left the particles went. Persisted in checkpoints.
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ChargeLedger {
-    /// Net charge moved from the particles into grounded (conducting) walls [C].
+    /// Net charge moved from the particles into grounded (conducting) walls \[C\].
     pub to_ground: f64,
-    /// Charge removed by air breakdown and relaxation [C] (0 unless those are switched on).
+    /// Charge removed by air breakdown and relaxation \[C\] (0 unless those are switched on).
     pub dissipated: f64,
 }
 
 impl ChargeLedger {
-    /// All charge that left the particles [C]: sum(q) + total() is conserved.
+    /// All charge that left the particles \[C\]: sum(q) + total() is conserved.
     pub fn total(&self) -> f64 {
         self.to_ground + self.dissipated
     }
@@ -148,7 +148,7 @@ impl CondenserCharging {
         Ok(())
     }
 
-    /// Charge dq [C] moved from particle i to particle j by a contact area `ds` [m^2]:
+    /// Charge dq \[C\] moved from particle i to particle j by a contact area `ds` [m^2]:
     /// dq = k_s dS ((phi_i - phi_j) - (z_pp/eps0)(q_j/A_j - q_i/A_i)).
     #[inline]
     #[allow(clippy::too_many_arguments)]
@@ -166,7 +166,7 @@ impl CondenserCharging {
         self.k_s * ds * ((phi_i - phi_j) - induced)
     }
 
-    /// Charge dq [C] moved from a particle into a conducting wall by a contact area `ds` [m^2]:
+    /// Charge dq \[C\] moved from a particle into a conducting wall by a contact area `ds` [m^2]:
     /// dq = k_s dS ((phi_p - phi_w) + (xi z_pw/eps0) q/A).
     #[inline]
     pub fn wall_transfer(&self, ds: f64, phi_p: f64, q: f64, area: f64, phi_w: f64) -> f64 {
@@ -174,7 +174,7 @@ impl CondenserCharging {
         self.k_s * ds * ((phi_p - phi_w) - induced)
     }
 
-    /// Equilibrium charge [C] of a particle of radius `radius` after many impacts on a conducting
+    /// Equilibrium charge \[C\] of a particle of radius `radius` after many impacts on a conducting
     /// wall: q_eq = -eps0 A (phi_p - phi_w) / (xi z_pw).
     pub fn wall_equilibrium_charge(&self, phi_p: f64, phi_w: f64, radius: f64) -> f64 {
         -EPSILON_0 * surface_area(radius) * (phi_p - phi_w) / (self.xi * self.z_pw)
@@ -282,7 +282,7 @@ impl CondenserCharging {
         }
     }
 
-    /// Relaxation over a time `dt` [s]: q -> q exp(-dt/tau) (no-op without a relaxation time).
+    /// Relaxation over a time `dt` \[s\]: q -> q exp(-dt/tau) (no-op without a relaxation time).
     pub fn relax(&self, dt: f64, p: &mut Particles, ledger: &mut ChargeLedger) {
         if let Some(tau) = self.relaxation_time {
             let factor = (-dt / tau).exp();
@@ -319,22 +319,22 @@ pub fn condenser_charging(
     model.relax(clock.dt, p, ledger);
 }
 
-/// Total positive charge sum(q > 0) [C].
+/// Total positive charge sum(q > 0) \[C\].
 pub fn positive_charge(p: &Particles) -> f64 {
     p.charge.iter().filter(|q| **q > 0.0).sum()
 }
 
-/// Total negative charge sum(q < 0) [C] (a negative number).
+/// Total negative charge sum(q < 0) \[C\] (a negative number).
 pub fn negative_charge(p: &Particles) -> f64 {
     p.charge.iter().filter(|q| **q < 0.0).sum()
 }
 
-/// Net charge sum(q) [C].
+/// Net charge sum(q) \[C\].
 pub fn net_charge(p: &Particles) -> f64 {
     p.charge.iter().sum()
 }
 
-/// Mean charge [C] of the particles of species `species` (0 when there are none).
+/// Mean charge \[C\] of the particles of species `species` (0 when there are none).
 pub fn mean_charge(p: &Particles, species: u16) -> f64 {
     let (mut sum, mut count) = (0.0, 0usize);
     for (q, s) in p.charge.iter().zip(&p.species) {

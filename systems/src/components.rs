@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Component, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ParticleIndex(pub u32);
 
-/// Centre position [m].
+/// Centre position \[m\].
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Position(pub DVec3);
 
@@ -28,7 +28,7 @@ pub struct Velocity(pub DVec3);
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct AngularVelocity(pub DVec3);
 
-/// Force accumulated in the current step [N].
+/// Force accumulated in the current step \[N\].
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Force(pub DVec3);
 
@@ -36,18 +36,18 @@ pub struct Force(pub DVec3);
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Torque(pub DVec3);
 
-/// Radius [m] and mass [kg].
+/// Radius \[m\] and mass \[kg\].
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Body {
     pub radius: f64,
     pub mass: f64,
 }
 
-/// Charge [C].
+/// Charge \[C\].
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Charge(pub f64);
 
-/// Work function [V].
+/// Work function \[V\].
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct WorkFunction(pub f64);
 
@@ -60,7 +60,7 @@ pub struct SpeciesId(pub u16);
 pub struct ContactRecord {
     /// Id of the other particle.
     pub partner_id: u64,
-    /// Tangential (Mindlin) spring force on this particle [N].
+    /// Tangential (Mindlin) spring force on this particle \[N\].
     pub tangential_force: DVec3,
     /// Largest contact area of this collision so far [m^2].
     pub max_area: f64,

@@ -97,9 +97,9 @@ pub fn tsuji_alpha(e: f64) -> f64 {
 /// Material coefficients of one kind of contact.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ContactCoefficients {
-    /// Effective Young's modulus E* [Pa].
+    /// Effective Young's modulus E* \[Pa\].
     pub e_star: f64,
-    /// Effective shear modulus G* [Pa].
+    /// Effective shear modulus G* \[Pa\].
     pub g_star: f64,
     /// Friction coefficient mu [-].
     pub friction: f64,
@@ -323,9 +323,9 @@ impl ContactSpace for DVec2 {
 
 /// What one contact evaluation gives.
 pub struct ContactResult<V: ContactSpace> {
-    /// Force on body i [N].
+    /// Force on body i \[N\].
     pub force: V,
-    /// n x F [N] (torque on i is R_i n x F).
+    /// n x F \[N\] (torque on i is R_i n x F).
     pub arm: V::Spin,
     /// Contact area S = pi R* delta [m^2].
     pub area: f64,

@@ -5,7 +5,7 @@ use crate::parallel::{max_chunks, sum_chunks};
 use crate::state::{ContactStats, Dimension, Particles};
 use glam::DVec3;
 
-/// Translational plus rotational kinetic energy sum(m v^2/2 + I omega^2/2) [J].
+/// Translational plus rotational kinetic energy sum(m v^2/2 + I omega^2/2) \[J\].
 pub fn kinetic_energy(p: &Particles) -> f64 {
     sum_chunks(p.len(), |i| {
         0.5 * p.mass[i] * p.velocity[i].length_squared()
@@ -27,7 +27,7 @@ pub fn coordination_number(stats: &ContactStats, p: &Particles) -> f64 {
     }
 }
 
-/// Granular temperature T_g = <|v - <v>|^2> / D_n [m^2/s^2], D_n = 2 (quasi-2D) or 3.
+/// Granular temperature `T_g = <|v - <v>|^2> / D_n` [m^2/s^2], D_n = 2 (quasi-2D) or 3.
 pub fn granular_temperature(p: &Particles, dimension: Dimension) -> f64 {
     let n = p.len();
     if n == 0 {
@@ -42,7 +42,7 @@ pub fn granular_temperature(p: &Particles, dimension: Dimension) -> f64 {
         / (n as f64 * dimension.degrees_of_freedom() as f64)
 }
 
-/// Bed height [m]: the height y + R below which 99 % of the particle tops lie (robust to a few
+/// Bed height \[m\]: the height y + R below which 99 % of the particle tops lie (robust to a few
 /// particles thrown above the bed).
 pub fn bed_height(p: &Particles) -> f64 {
     if p.is_empty() {

@@ -49,7 +49,7 @@ pub const COULOMB_CONSTANT: f64 = 1.0 / (4.0 * std::f64::consts::PI * EPSILON_0)
 /// Rows of the Coulomb list per parallel chunk (fixed: independent of the thread count).
 pub const CHUNK: usize = 256;
 
-/// Coulomb force on particle j from particle i: q_i q_j / (4 pi eps0 r^2) n_ij [N], with
+/// Coulomb force on particle j from particle i: q_i q_j / (4 pi eps0 r^2) n_ij \[N\], with
 /// `d = x_j - x_i` (the formula, for tests and references).
 pub fn coulomb_pair_force(q_i: f64, q_j: f64, d: DVec3) -> DVec3 {
     let r2 = d.length_squared();
@@ -57,7 +57,7 @@ pub fn coulomb_pair_force(q_i: f64, q_j: f64, d: DVec3) -> DVec3 {
 }
 
 /// Image force on a charge q at distance s from a grounded plane of unit normal `normal`
-/// (pointing into the domain): -q^2 / (4 pi eps0 (2 s)^2) n [N].
+/// (pointing into the domain): -q^2 / (4 pi eps0 (2 s)^2) n \[N\].
 pub fn image_pair_force(q: f64, s: f64, normal: DVec3) -> DVec3 {
     -(COULOMB_CONSTANT * q * q / (4.0 * s * s)) * normal
 }
@@ -78,7 +78,7 @@ impl Default for Cutoff {
 }
 
 impl Cutoff {
-    /// r_c [m] given the largest particle radius.
+    /// r_c \[m\] given the largest particle radius.
     pub fn resolve(self, max_radius: f64) -> f64 {
         match self {
             Cutoff::Radii(k) => k * max_radius,
@@ -105,7 +105,7 @@ pub struct CoulombCutoff {
     /// Cut-off radius r_c: `Radii(10.0)` (default, the paper's 10 particle radii) or
     /// `Absolute(metres)`.
     pub cutoff: Cutoff,
-    /// Verlet skin [m] of the Coulomb list as a fraction of r_c (default 0.05: the list holds
+    /// Verlet skin \[m\] of the Coulomb list as a fraction of r_c (default 0.05: the list holds
     /// pairs within 1.05 r_c and is rebuilt after a displacement of 0.025 r_c).
     pub skin_fraction: f64,
 }
@@ -149,9 +149,9 @@ impl ImageForce {
 /// The half Verlet list of the Coulomb forces, in cell-sorted slots (see the module docs).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CoulombList {
-    /// Cut-off r_c [m].
+    /// Cut-off r_c \[m\].
     pub cutoff: f64,
-    /// Skin [m]: pairs within r_c + skin are listed.
+    /// Skin \[m\]: pairs within r_c + skin are listed.
     pub skin: f64,
     /// `order[slot]` = particle index.
     pub order: Vec<u32>,
@@ -160,7 +160,7 @@ pub struct CoulombList {
     pub partner: Vec<u32>,
     /// Per chunk of rows: one past the largest slot its pairs touch.
     pub window_end: Vec<u32>,
-    /// Positions at the last build, by particle index [m].
+    /// Positions at the last build, by particle index \[m\].
     pub reference_position: Vec<DVec3>,
     /// Number of builds so far.
     pub builds: u64,
@@ -346,7 +346,7 @@ pub struct CoulombState {
     /// Update period k [DEM steps].
     pub every: u64,
     pub list: CoulombList,
-    /// Coulomb force of the last update, by particle index [N].
+    /// Coulomb force of the last update, by particle index \[N\].
     pub force: Vec<DVec3>,
     /// Number of updates so far.
     pub updates: u64,
@@ -900,11 +900,11 @@ mod avx512 {
 /// State of the `image_force` system: the force of the last update. Persisted in checkpoints.
 #[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ImageState {
-    /// Cut-off on the centre-to-wall distance [m].
+    /// Cut-off on the centre-to-wall distance \[m\].
     pub cutoff: f64,
     /// Update period k [DEM steps].
     pub every: u64,
-    /// Image force of the last update, by particle index [N].
+    /// Image force of the last update, by particle index \[N\].
     pub force: Vec<DVec3>,
 }
 

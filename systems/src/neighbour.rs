@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 /// History of one contact (particle-particle or particle-wall).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PairHistory {
-    /// Incremental Mindlin tangential spring: tangential force on particle i [N].
+    /// Incremental Mindlin tangential spring: tangential force on particle i \[N\].
     pub tangential_force: DVec3,
     /// Largest contact area S_m of the current collision [m^2]; 0 when not touching.
     pub max_area: f64,
@@ -33,13 +33,13 @@ pub struct PairHistory {
 /// Pair force of the current step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PairForce {
-    /// Force on the first particle i [N] (the second gets minus this).
+    /// Force on the first particle i \[N\] (the second gets minus this).
     pub force: DVec3,
-    /// n x F [N], with n the unit vector from i to j: torque on i is R_i n x F, on j R_j n x F.
+    /// n x F \[N\], with n the unit vector from i to j: torque on i is R_i n x F, on j R_j n x F.
     pub arm: DVec3,
 }
 
-/// Reduced radius R* = R_i R_j / (R_i + R_j) [m] and mass m* = m_i m_j / (m_i + m_j) [kg] of a
+/// Reduced radius R* = R_i R_j / (R_i + R_j) \[m\] and mass m* = m_i m_j / (m_i + m_j) \[kg\] of a
 /// listed pair, computed when the list is built (two divisions fewer per pair and step).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Reduced {
@@ -50,7 +50,7 @@ pub struct Reduced {
 /// The half Verlet list with contact history (see the module docs).
 #[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct NeighbourList {
-    /// Skin distance [m] added to the contact distance R_i + R_j.
+    /// Skin distance \[m\] added to the contact distance R_i + R_j.
     pub skin: f64,
     pub row_start: Vec<u32>,
     pub partner: Vec<u32>,
@@ -59,7 +59,7 @@ pub struct NeighbourList {
     pub pair_force: Vec<PairForce>,
     pub column_start: Vec<u32>,
     pub column_pair: Vec<u32>,
-    /// Positions at the last build [m].
+    /// Positions at the last build \[m\].
     pub reference_position: Vec<DVec3>,
     /// Number of builds so far.
     pub builds: u64,
@@ -70,7 +70,7 @@ pub struct NeighbourList {
 /// on the first step.
 #[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CellOrder {
-    /// Least interval between renumberings [steps].
+    /// Least interval between renumberings \[steps\].
     pub every: u64,
     /// Step of the last renumbering.
     pub last: Option<u64>,
@@ -95,7 +95,7 @@ impl NeighbourList {
         }
     }
 
-    /// Edge of the grid cells: 2 R_max + skin [m], so that every listed pair is in adjacent cells.
+    /// Edge of the grid cells: 2 R_max + skin \[m\], so that every listed pair is in adjacent cells.
     fn cell_size(&self, p: &Particles) -> f64 {
         2.0 * p.radius.iter().cloned().fold(0.0, f64::max) + self.skin
     }
@@ -294,7 +294,7 @@ pub struct CellGrid {
 }
 
 impl CellGrid {
-    /// Bins the particle centres into cells of size at least `cell` [m] (enlarged when the
+    /// Bins the particle centres into cells of size at least `cell` \[m\] (enlarged when the
     /// bounding box would need more than 8 n + 64 cells, e.g. after a particle escaped).
     pub fn new(p: &Particles, cell: f64) -> Self {
         let n = p.len();

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Material {
     pub name: String,
-    /// Young's modulus E [Pa].
+    /// Young's modulus E \[Pa\].
     pub youngs_modulus: f64,
     /// Poisson ratio nu [-].
     pub poisson_ratio: f64,
@@ -18,17 +18,17 @@ pub struct Material {
     pub density: f64,
     /// Coulomb friction coefficient mu [-].
     pub friction: f64,
-    /// Work function phi [V].
+    /// Work function phi \[V\].
     pub work_function: f64,
 }
 
 impl Material {
-    /// Shear modulus G = E / (2 (1 + nu)) [Pa].
+    /// Shear modulus G = E / (2 (1 + nu)) \[Pa\].
     pub fn shear_modulus(&self) -> f64 {
         self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
     }
 
-    /// Rayleigh time step dt_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) [s] for a sphere of
+    /// Rayleigh time step dt_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) \[s\] for a sphere of
     /// radius `radius` made of this material.
     pub fn rayleigh_time_step(&self, radius: f64) -> f64 {
         std::f64::consts::PI * radius * (self.density / self.shear_modulus()).sqrt()
@@ -41,7 +41,7 @@ impl Material {
 pub struct Species {
     pub name: String,
     pub material: Material,
-    /// Radius R [m] of particles inserted of this species.
+    /// Radius R \[m\] of particles inserted of this species.
     pub radius: f64,
 }
 
@@ -54,7 +54,7 @@ pub struct SpeciesTable {
 /// Quasi-2D (centres in the x-y plane, the paper's set-up) or full 3D.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Dimension {
-    /// Sphere centres at z = 0 with v_z = 0 and only omega_z; gas cells of depth `depth` [m].
+    /// Sphere centres at z = 0 with v_z = 0 and only omega_z; gas cells of depth `depth` \[m\].
     Quasi2d { depth: f64 },
     /// Unconstrained spheres in the box [0, width] x [0, height] x [0, depth].
     ThreeD,
@@ -75,12 +75,12 @@ impl Dimension {
 pub struct Column {
     pub width: f64,
     pub height: f64,
-    /// Extent along z [m]: the gas-cell depth D in quasi-2D, the box depth in 3D.
+    /// Extent along z \[m\]: the gas-cell depth D in quasi-2D, the box depth in 3D.
     pub depth: f64,
     pub dimension: Dimension,
 }
 
-/// Time keeping: the DEM step dt [s] and the number of steps done.
+/// Time keeping: the DEM step dt \[s\] and the number of steps done.
 #[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Clock {
     pub dt: f64,
@@ -88,7 +88,7 @@ pub struct Clock {
 }
 
 impl Clock {
-    /// Simulated time t = step * dt [s].
+    /// Simulated time t = step * dt \[s\].
     pub fn time(&self) -> f64 {
         self.step as f64 * self.dt
     }
@@ -113,27 +113,27 @@ pub struct Particles {
     pub id: Vec<u64>,
     /// Index into [`SpeciesTable`].
     pub species: Vec<u16>,
-    /// Radius R [m].
+    /// Radius R \[m\].
     pub radius: Vec<f64>,
-    /// Mass m [kg].
+    /// Mass m \[kg\].
     pub mass: Vec<f64>,
     /// 1/m [1/kg].
     pub inv_mass: Vec<f64>,
     /// 1/I with I = (2/5) m R^2 [1/(kg m^2)].
     pub inv_inertia: Vec<f64>,
-    /// Centre position x [m].
+    /// Centre position x \[m\].
     pub position: Vec<DVec3>,
     /// Velocity v [m/s] (at the half step of the leapfrog scheme).
     pub velocity: Vec<DVec3>,
     /// Angular velocity omega [rad/s].
     pub angular_velocity: Vec<DVec3>,
-    /// Force accumulated this step [N].
+    /// Force accumulated this step \[N\].
     pub force: Vec<DVec3>,
     /// Torque accumulated this step [N m].
     pub torque: Vec<DVec3>,
-    /// Charge q [C].
+    /// Charge q \[C\].
     pub charge: Vec<f64>,
-    /// Work function phi [V].
+    /// Work function phi \[V\].
     pub work_function: Vec<f64>,
 }
 
@@ -184,7 +184,7 @@ pub struct Wall {
 }
 
 impl Wall {
-    /// Signed distance s = n . x - offset from the wall to a point (positive inside) [m].
+    /// Signed distance s = n . x - offset from the wall to a point (positive inside) \[m\].
     #[inline(always)]
     pub fn distance(&self, x: DVec3) -> f64 {
         self.normal.dot(x) - self.offset

@@ -53,11 +53,11 @@ impl Default for DiFeliceParams {
 pub struct GasParticleForces {
     /// Linearised drag coefficient beta_p [kg/s].
     pub beta: Vec<f64>,
-    /// Drag f_d [N].
+    /// Drag f_d \[N\].
     pub drag: Vec<DVec3>,
-    /// Pressure-gradient force f_p [N].
+    /// Pressure-gradient force f_p \[N\].
     pub pressure: Vec<DVec3>,
-    /// f_d + f_p, what every DEM step adds [N].
+    /// f_d + f_p, what every DEM step adds \[N\].
     pub total: Vec<DVec3>,
 }
 
@@ -69,7 +69,7 @@ impl GasParticleForces {
         self.total.resize(n, DVec3::ZERO);
     }
 
-    /// Sum of the particle drag forces (in particle order) [N].
+    /// Sum of the particle drag forces (in particle order) \[N\].
     pub fn total_drag(&self) -> DVec3 {
         self.drag.iter().copied().sum()
     }
@@ -93,7 +93,7 @@ pub fn di_felice_cd(re: f64) -> f64 {
 }
 
 /// Linearised Di Felice coefficient beta_p [kg/s] with f_d = beta_p (u - v), for a sphere of
-/// diameter `d` [m] at porosity `eps` with slip speed `slip` = |u - v| [m/s] in gas of density
+/// diameter `d` \[m\] at porosity `eps` with slip speed `slip` = |u - v| [m/s] in gas of density
 /// `rho` [kg/m^3] and viscosity `mu` [Pa s].
 #[inline(always)]
 pub fn di_felice_coefficient(d: f64, eps: f64, slip: f64, rho: f64, mu: f64) -> f64 {
@@ -108,7 +108,7 @@ pub fn di_felice_coefficient(d: f64, eps: f64, slip: f64, rho: f64, mu: f64) -> 
     std::f64::consts::FRAC_PI_8 * mu * d * s * s * ((1.0 - chi) * eps.ln()).exp()
 }
 
-/// Di Felice drag f_d [N] on a sphere of diameter `d` with gas-minus-particle velocity `slip`.
+/// Di Felice drag f_d \[N\] on a sphere of diameter `d` with gas-minus-particle velocity `slip`.
 pub fn di_felice_force(d: f64, eps: f64, slip: DVec3, rho: f64, mu: f64) -> DVec3 {
     di_felice_coefficient(d, eps, slip.length(), rho, mu) * slip
 }

@@ -30,9 +30,9 @@ pub const GAS_CONSTANT: f64 = 8.314_462_618;
 pub struct GasGrid {
     /// Cells along x, y, z.
     pub n: [usize; 3],
-    /// Cell size along x, y, z [m].
+    /// Cell size along x, y, z \[m\].
     pub h: [f64; 3],
-    /// Lower corner of the grid [m] (quasi-2D: z0 = -D/2, so that the particle plane z = 0 is
+    /// Lower corner of the grid \[m\] (quasi-2D: z0 = -D/2, so that the particle plane z = 0 is
     /// the middle of the cell layer).
     pub origin: DVec3,
     /// 1/h [1/m].
@@ -78,8 +78,8 @@ impl AxisWeights {
 }
 
 /// Cloud-in-cell weights of a point onto up to 8 nodes (cells, or the faces of one axis): the
-/// tensor product of three [`AxisWeights`] on a node array with strides (1, stride[0],
-/// stride[0] stride[1]); `flat` (a single node layer along z) uses only the first z entry.
+/// tensor product of three [`AxisWeights`] on a node array with strides `(1, stride[0],
+/// stride[0] stride[1])`; `flat` (a single node layer along z) uses only the first z entry.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stencil {
     pub axes: [AxisWeights; 3],
@@ -104,7 +104,7 @@ impl Stencil {
         }
     }
 
-    /// Sum of w_k values[index_k].
+    /// Sum of `w_k values[index_k]`.
     #[inline(always)]
     pub fn interpolate(&self, values: &[f64]) -> f64 {
         let mut acc = 0.0;
@@ -112,7 +112,7 @@ impl Stencil {
         acc
     }
 
-    /// values[index_k] += w_k x.
+    /// `values[index_k] += w_k x`.
     #[inline(always)]
     pub fn deposit(&self, values: &mut [f64], x: f64) {
         self.for_each(|k, w| values[k] += w * x);
@@ -155,7 +155,7 @@ impl<const K: usize> Nodes<K> {
         Nodes { index, weight }
     }
 
-    /// Sum of w_k values[index_k].
+    /// Sum of `w_k values[index_k]`.
     #[inline(always)]
     pub fn interpolate(&self, values: &[f64]) -> f64 {
         let mut acc = 0.0;
@@ -165,7 +165,7 @@ impl<const K: usize> Nodes<K> {
         acc
     }
 
-    /// values[index_k] += w_k x.
+    /// `values[index_k] += w_k x`.
     #[inline(always)]
     pub fn deposit(&self, values: &mut [f64], x: f64) {
         for k in 0..K {
@@ -352,7 +352,7 @@ impl GasGrid {
         self.face_stencil_of(a, &self.point_weights(x))
     }
 
-    /// Centre of cell c [m].
+    /// Centre of cell c \[m\].
     pub fn cell_centre(&self, c: usize) -> DVec3 {
         let ijk = self.coords(c);
         self.origin
@@ -370,11 +370,11 @@ impl GasGrid {
 pub struct GasProperties {
     /// Molar mass M [kg/mol].
     pub molar_mass: f64,
-    /// Temperature T [K].
+    /// Temperature T \[K\].
     pub temperature: f64,
     /// Dynamic viscosity mu_g [Pa s].
     pub viscosity: f64,
-    /// Outlet pressure p0 [Pa].
+    /// Outlet pressure p0 \[Pa\].
     pub outlet_pressure: f64,
 }
 
@@ -418,16 +418,16 @@ pub struct GasField {
     pub mass: Vec<f64>,
     /// Gas density rho_g = m / eps [kg/m^3].
     pub density: Vec<f64>,
-    /// Pressure p = rho_g c^2 [Pa].
+    /// Pressure p = rho_g c^2 \[Pa\].
     pub pressure: Vec<f64>,
     /// Interstitial gas velocity component a on the faces of axis a [m/s].
     pub velocity: [Vec<f64>; 3],
     /// Sum over particles of w_pf beta_p on the faces of axis a [kg/s] (linearised drag).
     pub drag_coefficient: [Vec<f64>; 3],
-    /// Sum over particles of w_pf beta_p v_p,a on the faces of axis a [N].
+    /// Sum over particles of w_pf beta_p v_p,a on the faces of axis a \[N\].
     pub drag_particle_momentum: [Vec<f64>; 3],
     /// Momentum source on the gas from the drag, -sum_p w_pf beta_p (u_f - v_p,a), on the faces of
-    /// axis a [N], averaged over the acoustic sub-steps of the last gas step.
+    /// axis a \[N\], averaged over the acoustic sub-steps of the last gas step.
     pub momentum_source: [Vec<f64>; 3],
     /// Pressure gradient component a on the faces of axis a [Pa/m] (0 on walls and the inlet).
     pub pressure_gradient: [Vec<f64>; 3],
@@ -437,11 +437,11 @@ pub struct GasField {
     pub mean_pressure_gradient: [Vec<f64>; 3],
     /// Current superficial inlet velocity v_g [m/s].
     pub inlet_velocity: f64,
-    /// Cumulative gas mass that entered at the base [kg].
+    /// Cumulative gas mass that entered at the base \[kg\].
     pub mass_in: f64,
-    /// Cumulative gas mass that left at the top [kg].
+    /// Cumulative gas mass that left at the top \[kg\].
     pub mass_out: f64,
-    /// Gas (coupling) step dt_f [s], its period in DEM steps and its number of acoustic sub-steps
+    /// Gas (coupling) step dt_f \[s\], its period in DEM steps and its number of acoustic sub-steps
     /// (each of dt_f / substeps).
     pub dt: f64,
     pub every: u64,
@@ -452,7 +452,7 @@ pub struct GasField {
     pub substeps_used: u64,
     /// Acoustic sub-steps done.
     pub steps: u64,
-    /// Simulated time of the gas [s].
+    /// Simulated time of the gas \[s\].
     pub time: f64,
     /// Largest acoustic Courant number dt_sub (c + |u|) sqrt(sum 1/h^2) of the last sub-step.
     pub courant: f64,
@@ -499,7 +499,7 @@ impl GasField {
         }
     }
 
-    /// Total gas mass in the column sum m V [kg] (summed in cell order).
+    /// Total gas mass in the column sum m V \[kg\] (summed in cell order).
     pub fn total_mass(&self) -> f64 {
         self.mass.iter().sum::<f64>() * self.grid.volume()
     }
@@ -522,7 +522,7 @@ impl GasField {
     }
 
     /// Share of cell c in the drag momentum source: half of each interior face, all of a boundary
-    /// face (so that the cell values sum to the face total) [N].
+    /// face (so that the cell values sum to the face total) \[N\].
     pub fn cell_momentum_source(&self, c: usize) -> DVec3 {
         let ijk = self.grid.coords(c);
         let mut s = DVec3::ZERO;
@@ -544,7 +544,7 @@ impl GasField {
         s
     }
 
-    /// Sum of the drag momentum sources over all faces [N] (in face order).
+    /// Sum of the drag momentum sources over all faces \[N\] (in face order).
     pub fn total_momentum_source(&self) -> DVec3 {
         DVec3::new(
             self.momentum_source[0].iter().sum(),
@@ -553,7 +553,7 @@ impl GasField {
         )
     }
 
-    /// Mean pressure of the cell row j [Pa].
+    /// Mean pressure of the cell row j \[Pa\].
     pub fn row_pressure(&self, j: usize) -> f64 {
         let g = &self.grid;
         let mut s = 0.0;
@@ -565,7 +565,7 @@ impl GasField {
         s / (g.n[0] * g.n[2]) as f64
     }
 
-    /// Pressure drop over the column [Pa]: inlet plane minus outlet plane (p0), from the pressure
+    /// Pressure drop over the column \[Pa\]: inlet plane minus outlet plane (p0), from the pressure
     /// gradients that acted on the gas and the particles in the last gas step (their sub-step
     /// average), -sum_j h_j dp/dy_j along every column of faces (h_j = h, h/2 at the inlet and
     /// the outlet), averaged over the columns. This is the pressure drop the bed is held by: with
@@ -589,13 +589,13 @@ impl GasField {
         s / (g.n[0] * g.n[2]) as f64
     }
 
-    /// Mean pressure on the inlet plane y = 0 [Pa] (p0 plus [`GasField::pressure_drop`]).
+    /// Mean pressure on the inlet plane y = 0 \[Pa\] (p0 plus [`GasField::pressure_drop`]).
     pub fn inlet_pressure(&self) -> f64 {
         self.gas.outlet_pressure + self.pressure_drop()
     }
 
     /// Mean pressure of the first cell row minus that of the last (the literal cell-row reading
-    /// of SPEC section 5, from the instantaneous cell pressures) [Pa].
+    /// of SPEC section 5, from the instantaneous cell pressures) \[Pa\].
     pub fn row_pressure_drop(&self) -> f64 {
         self.row_pressure(0) - self.row_pressure(self.grid.n[1] - 1)
     }

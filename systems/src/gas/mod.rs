@@ -53,7 +53,7 @@ pub struct Porosity(pub f64);
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct GasVelocity(pub DVec3);
 
-/// Gas pressure [Pa].
+/// Gas pressure \[Pa\].
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Pressure(pub f64);
 
@@ -61,7 +61,7 @@ pub struct Pressure(pub f64);
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct GasDensity(pub f64);
 
-/// Drag momentum source on the gas of the cell, -sum of the particle drag attributed to it [N].
+/// Drag momentum source on the gas of the cell, -sum of the particle drag attributed to it \[N\].
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MomentumSource(pub DVec3);
 
@@ -118,11 +118,11 @@ pub fn sync_gas_components(world: &mut World) {
 /// Wall-clock time spent in the gas systems (instrumentation; not part of the state).
 #[derive(Resource, Clone, Copy, Debug, Default)]
 pub struct GasTimers {
-    /// Porosity updates [s].
+    /// Porosity updates \[s\].
     pub porosity: f64,
-    /// Gas steps including the drag coefficients and particle forces [s].
+    /// Gas steps including the drag coefficients and particle forces \[s\].
     pub gas: f64,
-    /// Adding the held forces on every DEM step [s].
+    /// Adding the held forces on every DEM step \[s\].
     pub apply: f64,
     /// Gas steps timed.
     pub gas_steps: u64,

@@ -73,7 +73,7 @@ pub struct GasParams {
     pub cells: (usize, usize, usize),
     /// Superficial inlet velocity v_g [m/s] (when `schedule` is empty).
     pub inlet_velocity: f64,
-    /// Piecewise-linear inlet schedule [(t [s], v_g [m/s])], times ascending; constant before the
+    /// Piecewise-linear inlet schedule [(t \[s\], v_g [m/s])], times ascending; constant before the
     /// first and after the last point. Empty: the constant `inlet_velocity`.
     pub schedule: Vec<(f64, f64)>,
     /// Tangential condition on the side walls.
@@ -88,11 +88,11 @@ pub struct GasParams {
     pub max_gas_speed: f64,
     /// Molar mass M [kg/mol].
     pub molar_mass: f64,
-    /// Temperature T [K].
+    /// Temperature T \[K\].
     pub temperature: f64,
     /// Viscosity mu_g [Pa s].
     pub viscosity: f64,
-    /// Outlet pressure p0 [Pa].
+    /// Outlet pressure p0 \[Pa\].
     pub outlet_pressure: f64,
 }
 

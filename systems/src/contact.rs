@@ -717,8 +717,12 @@ fn contact_forces<V: ContactSpace>(
         .for_each(|(c, (force, torque))| {
             for (k, (f_j, t_j)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
                 let j = c * CHUNK + k;
+                let column = column_start[j] as usize..column_start[j + 1] as usize;
+                if column.is_empty() {
+                    continue;
+                }
                 let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
-                for &slot in &column_pair[column_start[j] as usize..column_start[j + 1] as usize] {
+                for &slot in &column_pair[column] {
                     let pf = &pair_force[slot as usize];
                     f += V::from_space(pf.force);
                     arm += V::spin_from_space(pf.arm);

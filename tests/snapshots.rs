@@ -11,7 +11,7 @@ use std::path::Path;
 use triboflow::run::{RunDir, RunOptions, run};
 
 const R: f64 = 5e-5;
-/// Column width and height [m] and gas cells (nx, ny).
+/// Column width and height \[m\] and gas cells (nx, ny).
 const WIDTH: f64 = 2e-3;
 const HEIGHT: f64 = 4e-3;
 const CELLS: (usize, usize) = (5, 10);

@@ -3,8 +3,8 @@
 //! Over a contact between bodies i and j the charge moved from i to j is
 //!
 //! ```text
-//! dq = k_s dS dV,        q_i -= dq,  q_j += dq                      \[C\]
-//! dV = (phi_i - phi_j) - V'                                          \[V\]
+//! dq = k_s dS dV,        q_i -= dq,  q_j += dq                      [C]
+//! dV = (phi_i - phi_j) - V'                                          [V]
 //! particle-particle:         V' = (z_pp / eps0) (q_j/A_j - q_i/A_i)
 //! particle-conducting wall:  V' = -(xi z_pw / eps0) q_i/A_i
 //! ```

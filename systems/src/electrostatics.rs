@@ -1328,7 +1328,9 @@ mod timing {
     use std::time::Instant;
 
     fn bed() -> (Particles, SpeciesTable, Walls) {
-        let text = std::fs::read_to_string("/work/shared/bench/bed.csv").expect("bed.csv");
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/bench/bed.csv");
+        let text =
+            std::fs::read_to_string(path).expect("../shared/bench/bed.csv next to the repository");
         let material = Material {
             name: "p".into(),
             youngs_modulus: 8.9e9,

@@ -11,12 +11,7 @@ use triboflow::run::{RunDir, RunOptions, run};
 const SCENARIO: &str = r#"Scenario(
     version: 1, name: "resume", seed: 3, dimension: Quasi2d,
     column: (width: 1.2e-3, height: 6e-3, depth: 1e-4),
-    materials: [
-        (name: "hi", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, work_function: 5.9),
-        (name: "lo", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500, work_function: 4.1),
-        (name: "steel", youngs_modulus: 210e9, poisson_ratio: 0.3, density: 7800, work_function: 3.5),
-    ],
-    species: [(name: "hi", material: "hi", radius: 5e-5, share: 0.5), (name: "lo", material: "lo", radius: 5e-5, share: 0.5)],
+    {species}
     walls: [(side: Left, material: "steel", conductive: true), (side: Right, material: "steel", conductive: true), (side: Bottom, material: "steel", conductive: true)],
     particles: Insert(count: 120, region: (min: (0, 0, 0), max: (1.2e-3, 3e-3, 0))),
     stiffness_factor: 0.01,
@@ -31,10 +26,12 @@ const SCENARIO: &str = r#"Scenario(
 
 /// The small coupled chargeable case of every test here.
 fn scenario() -> String {
-    SCENARIO.replace(
-        "{systems}",
-        &common::coupled_chargeable_systems("(sort_every: Some(1000))", 0.1),
-    )
+    SCENARIO
+        .replace("{species}", common::CHARGEABLE_SPECIES)
+        .replace(
+            "{systems}",
+            &common::coupled_chargeable_systems("(sort_every: Some(1000))", 0.1),
+        )
 }
 
 const FILES: [&str; 2] = ["timeseries.csv", "final_state.csv"];

@@ -20,23 +20,26 @@
 //! r_c + skin, ascending. At an update the positions and charges are gathered into slot order
 //! (one 32-byte record per slot); the pair loop runs over fixed chunks of [`CHUNK`] rows
 //! (independent of the thread count). Each chunk adds the force on its own rows and on their
-//! partners into a private window of slots `[chunk start, window_end)`; the windows are then
-//! summed slot by slot in chunk order. The force on row a from its own row is accumulated in L
+//! partners into a private window of slots `[chunk start, window_end)`; the force on particle i
+//! is then the sum, in chunk order, of the windows that hold its slot (gather, pair loop and sum
+//! each run in parallel chunks). The force on row a from its own row is accumulated in L
 //! partial sums (pair k into lane k mod L) added in a fixed tree. Every sum therefore has a fixed
 //! order: results are bit-identical on any thread count, without atomics. Each pair's force is
 //! computed once and applied with opposite signs to the two particles, so Newton's third law
 //! holds exactly pair by pair.
 //!
 //! The inner loop has no branch beyond the cut-off mask: the pair coefficient is
-//! `select(0 < r^2 < r_c^2, k_e q_a q_b y^3, 0)` with y = 1/sqrt(r^2) from [`inv_sqrt`] (no
-//! divider: bit-level seed and Newton steps). It runs 4 pairs at a time with AVX2 (+FMA),
+//! `select(0 < r^2 < r_c^2, k_e q_a q_b / (r^2 sqrt(r^2)), 0)` (correctly rounded square root and
+//! division, so every kernel gives the same bits. On this machine's AMD EPYC cores it is 1.75x
+//! faster than the divider-free inverse square root (bit-level seed, four Newton steps) that it
+//! replaced, whose chain of 12 dependent operations the loop waited on: test `bed_coulomb_only`,
+//! best of 5, 906 -> 517 us per update on 1 thread). It runs 4 pairs at a time with AVX2 (+FMA),
 //! detected at run time, else portable code of the same bits; 8 at a time with AVX-512 on
 //! request (see `RowKernel::detect`). Each vector kernel gives the same bits as the portable code
 //! of its lane count, and has a planar variant that skips the z terms (all exactly zero) when
 //! every record has the same z.
 
 use crate::EPSILON_0;
-use crate::parallel::split_at_bounds;
 use crate::state::{Clock, Particles, Walls};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -366,8 +369,10 @@ struct Scratch {
     record: Vec<Quad>,
     /// Per-chunk force windows.
     windows: Vec<Vec<Quad>>,
-    /// Summed force by slot.
-    slot_force: Vec<DVec3>,
+    /// `slot[i]`: the slot of particle i (the inverse of [`CoulombList::order`]) ...
+    slot: Vec<u32>,
+    /// ... of the list build with this number (`CoulombList::builds`; 0: none yet).
+    slot_build: u64,
 }
 
 impl CoulombState {
@@ -406,11 +411,24 @@ fn coulomb_forces(
 ) {
     let n = p.len();
     out.resize(n, DVec3::ZERO);
-    let record = &mut scratch.record;
-    record.resize(n, Quad::default());
-    for (r, &i) in record.iter_mut().zip(&list.order) {
-        let (x, q) = (p.position[i as usize], p.charge[i as usize]);
-        *r = Quad([x.x, x.y, x.z, q]);
+    let order = &list.order;
+    scratch.record.resize(n, Quad::default());
+    scratch
+        .record
+        .par_chunks_mut(CHUNK)
+        .zip(order.par_chunks(CHUNK))
+        .for_each(|(records, order)| {
+            for (r, &i) in records.iter_mut().zip(order) {
+                let (x, q) = (p.position[i as usize], p.charge[i as usize]);
+                *r = Quad([x.x, x.y, x.z, q]);
+            }
+        });
+    if scratch.slot_build != list.builds || scratch.slot.len() != n {
+        scratch.slot.resize(n, 0);
+        for (s, &i) in order.iter().enumerate() {
+            scratch.slot[i as usize] = s as u32;
+        }
+        scratch.slot_build = list.builds;
     }
     let chunks = n.div_ceil(CHUNK);
     scratch.windows.resize(chunks, Vec::new());
@@ -435,33 +453,30 @@ fn coulomb_forces(
                 kernel.run(record, row, a, start, rc2, planar, window);
             }
         });
-    // Sum the windows slot by slot in chunk order and scatter to particle order.
-    let windows = &scratch.windows;
-    let window_end = &list.window_end;
-    let slot_force = &mut scratch.slot_force;
-    slot_force.clear();
-    slot_force.resize(n, DVec3::ZERO);
-    let bounds: Vec<usize> = (0..=chunks).map(|c| (c * CHUNK).min(n)).collect();
-    split_at_bounds(slot_force, &bounds)
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(d, piece)| {
-            let start = d * CHUNK;
-            let first = (0..=d)
-                .find(|&c| window_end[c] as usize > start)
-                .unwrap_or(d);
-            for c in first..=d {
-                let base = c * CHUNK;
-                let hi = (window_end[c] as usize).min(start + piece.len());
-                for s in start..hi {
-                    let w = windows[c][s - base].0;
-                    piece[s - start] += DVec3::new(w[0], w[1], w[2]);
+    // The force on particle i: the windows that hold its slot s, summed in chunk order (from
+    // the first window that reaches s's chunk to s's own).
+    let (windows, window_end, slot) = (&scratch.windows, &list.window_end, &scratch.slot);
+    let first: Vec<usize> = (0..chunks)
+        .map(|d| {
+            (0..=d)
+                .find(|&c| window_end[c] as usize > d * CHUNK)
+                .unwrap_or(d)
+        })
+        .collect();
+    out.par_chunks_mut(CHUNK)
+        .zip(slot.par_chunks(CHUNK))
+        .for_each(|(out, slot)| {
+            for (f, &s) in out.iter_mut().zip(slot) {
+                let s = s as usize;
+                let d = s / CHUNK;
+                let mut sum = DVec3::ZERO;
+                for c in (first[d]..=d).filter(|&c| s < window_end[c] as usize) {
+                    let w = windows[c][s - c * CHUNK].0;
+                    sum += DVec3::new(w[0], w[1], w[2]);
                 }
+                *f = sum;
             }
         });
-    for (s, &i) in list.order.iter().enumerate() {
-        out[i as usize] = slot_force[s];
-    }
 }
 
 /// The pair kernel of one row. The vector kernels do the same IEEE operations in the same order
@@ -482,7 +497,8 @@ enum RowKernel {
 impl RowKernel {
     /// The default kernel: 4 lanes, with AVX2 + FMA where the CPU has them, else the portable
     /// code of the same bits, so the forces are bit-identical on every machine. AVX-512 (8 lanes,
-    /// other round-off) only on request: on this project's Xeon (Skylake-SP) it ran the
+    /// other round-off) only on request: on the Intel Xeon (Skylake-SP) this project first ran on
+    /// (the machine of 2026-12-17 has no AVX-512) it ran the
     /// `contacts_coulomb` benchmark 15 % slower on 1 thread (the core clocks down for 512-bit
     /// arithmetic, which slows the rest of the step too) and no faster on 2.
     /// `TRIBOFLOW_COULOMB_KERNEL=portable|portable4|avx2|avx512` forces one, for measurements.
@@ -555,27 +571,8 @@ impl RowKernel {
     }
 }
 
-/// Seed of [`inv_sqrt`]: 1/sqrt(x) to within 3.5 % from the bits of x (the "magic constant"
-/// initial guess for doubles).
-const INV_SQRT_MAGIC: u64 = 0x5FE6_EB50_C7B5_37A9;
-
-/// 1/sqrt(x) for normal x > 0 without the divider: bit-level seed (error < 3.5e-2), then four
-/// Newton steps y <- y (1.5 - (x/2) y^2) (errors 1.8e-3, 4.6e-6, 3.2e-11, then round-off), with
-/// fused multiply-adds; within 2 ulp of the correctly rounded value (test `inv_sqrt_is_accurate`).
-/// The vector kernels do exactly these operations. (The sqrt + divide pair it replaces is the
-/// bottleneck of the pair loop: the divider of this machine's cores takes ~24 cycles per 4 lanes.)
-#[inline(always)]
-pub fn inv_sqrt(x: f64) -> f64 {
-    let half = 0.5 * x;
-    let mut y = f64::from_bits(INV_SQRT_MAGIC.wrapping_sub(x.to_bits() >> 1));
-    for _ in 0..4 {
-        y *= (-half).mul_add(y * y, 1.5);
-    }
-    y
-}
-
 /// The pairs of row a: force +F on each partner b and -F on a, with
-/// F = select(0 < r^2 < rc^2, (k_e q_a q_b) y^3, 0) (x_b - x_a), y = 1/sqrt(r^2) ([`inv_sqrt`]).
+/// F = select(0 < r^2 < rc^2, (k_e q_a q_b) / (r^2 sqrt(r^2)), 0) (x_b - x_a).
 /// The force on a is accumulated in L partial sums (pair k of the row into lane k mod L), added
 /// in a fixed tree at the end of the row.
 #[inline(always)]
@@ -594,8 +591,7 @@ fn row_forces<const L: usize>(
         let rb = record[b as usize].0;
         let (dx, dy, dz) = (rb[0] - ra[0], rb[1] - ra[1], rb[2] - ra[2]);
         let r2 = dz.mul_add(dz, dy.mul_add(dy, dx * dx));
-        let y = inv_sqrt(r2);
-        let s = (qa * rb[3]) * ((y * y) * y);
+        let s = (qa * rb[3]) / (r2 * r2.sqrt());
         let s = if r2 < rc2 && r2 > 0.0 { s } else { 0.0 };
         let f = [s * dx, s * dy, s * dz];
         let w = &mut window[b as usize - base].0;
@@ -635,21 +631,43 @@ mod avx2 {
     use super::{COULOMB_CONSTANT, Quad, group_slots, lane_sum};
     use std::arch::x86_64::*;
 
-    /// [`super::inv_sqrt`] on 4 lanes (the same operations).
+    /// The two doubles at offset `o` of the records of slots `lo` and `hi`, as (lo, hi) halves of
+    /// one vector. Built from 128-bit loads and an insert: on this machine's cores (AMD Zen) a
+    /// cross-half shuffle of 256-bit vectors (`vperm2f128`) costs 8 micro-ops, and the 4x4
+    /// transposes of the record loads and force stores needed seven of them per 4 pairs (with
+    /// them the update took 563 us instead of 517, test `bed_coulomb_only`, best of 5).
+    ///
+    /// # Safety
+    /// AVX2; `lo` and `hi` index the records at `rec`, `o` is 0 or 2.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn inv_sqrt(x: __m256d) -> __m256d {
-        let half = _mm256_mul_pd(_mm256_set1_pd(0.5), x);
-        let seed = _mm256_sub_epi64(
-            _mm256_set1_epi64x(super::INV_SQRT_MAGIC as i64),
-            _mm256_srli_epi64(_mm256_castpd_si256(x), 1),
-        );
-        let mut y = _mm256_castsi256_pd(seed);
-        let three_halves = _mm256_set1_pd(1.5);
-        for _ in 0..4 {
-            y = _mm256_mul_pd(y, _mm256_fnmadd_pd(half, _mm256_mul_pd(y, y), three_halves));
+    unsafe fn halves(rec: *const f64, lo: usize, hi: usize, o: usize) -> __m256d {
+        // SAFETY: the caller's contract; records are 32-byte aligned, so offsets 0 and 2 are
+        // 16-byte aligned.
+        unsafe {
+            let low = _mm256_castpd128_pd256(_mm_load_pd(rec.add(4 * lo + o)));
+            _mm256_insertf128_pd(low, _mm_load_pd(rec.add(4 * hi + o)), 1)
         }
-        y
+    }
+
+    /// Adds the low half of `v` to the two doubles at offset `o` of window slot `lo` and the high
+    /// half to those of slot `hi` (the inverse of [`halves`]).
+    ///
+    /// # Safety
+    /// AVX2; `lo` and `hi` index the window at `win`, `o` is 0 or 2.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn add_halves(win: *mut f64, lo: usize, hi: usize, o: usize, v: __m256d) {
+        // SAFETY: the caller's contract; window quads are 32-byte aligned.
+        unsafe {
+            for (slot, half) in [
+                (lo, _mm256_castpd256_pd128(v)),
+                (hi, _mm256_extractf128_pd(v, 1)),
+            ] {
+                let w = win.add(4 * slot + o);
+                _mm_store_pd(w, _mm_add_pd(_mm_load_pd(w), half));
+            }
+        }
     }
 
     /// [`super::row_forces`]`::<4>` on 4-wide vectors. `PLANAR`: all records have the same z,
@@ -682,30 +700,27 @@ mod avx2 {
         for k in (0..row.len()).step_by(4) {
             let b = group_slots::<4>(row, k, a);
             // SAFETY (whole block): the slots index `record` and the window (caller's contract);
-            // `Quad` is 32-byte aligned, as the aligned loads and stores need.
+            // `Quad` is 32-byte aligned.
             unsafe {
-                let r0 = _mm256_load_pd(rec.add(4 * b[0]));
-                let r1 = _mm256_load_pd(rec.add(4 * b[1]));
-                let r2 = _mm256_load_pd(rec.add(4 * b[2]));
-                let r3 = _mm256_load_pd(rec.add(4 * b[3]));
-                let t0 = _mm256_unpacklo_pd(r0, r1); // x0 x1 z0 z1
-                let t1 = _mm256_unpackhi_pd(r0, r1); // y0 y1 q0 q1
-                let t2 = _mm256_unpacklo_pd(r2, r3); // x2 x3 z2 z3
-                let t3 = _mm256_unpackhi_pd(r2, r3); // y2 y3 q2 q3
-                let dx = _mm256_sub_pd(_mm256_permute2f128_pd(t0, t2, 0x20), xa);
-                let dy = _mm256_sub_pd(_mm256_permute2f128_pd(t1, t3, 0x20), ya);
-                let q = _mm256_permute2f128_pd(t1, t3, 0x31);
+                // Halves of the records: (x, y) at offset 0, (z, q) at offset 2 of each Quad.
+                let xy02 = halves(rec, b[0], b[2], 0); // x0 y0 x2 y2
+                let xy13 = halves(rec, b[1], b[3], 0); // x1 y1 x3 y3
+                let zq02 = halves(rec, b[0], b[2], 2); // z0 q0 z2 q2
+                let zq13 = halves(rec, b[1], b[3], 2); // z1 q1 z3 q3
+                let dx = _mm256_sub_pd(_mm256_unpacklo_pd(xy02, xy13), xa);
+                let dy = _mm256_sub_pd(_mm256_unpackhi_pd(xy02, xy13), ya);
+                let q = _mm256_unpackhi_pd(zq02, zq13);
                 let d2 = _mm256_fmadd_pd(dy, dy, _mm256_mul_pd(dx, dx));
                 // Planar: dz = 0 exactly, fma(0, 0, d2) = d2 and the z force is +-0, which
                 // leaves the (zero) z sums unchanged.
                 let (dz, d2) = if PLANAR {
                     (zero, d2)
                 } else {
-                    let dz = _mm256_sub_pd(_mm256_permute2f128_pd(t0, t2, 0x31), za);
+                    let dz = _mm256_sub_pd(_mm256_unpacklo_pd(zq02, zq13), za);
                     (dz, _mm256_fmadd_pd(dz, dz, d2))
                 };
-                let y = inv_sqrt(d2);
-                let s = _mm256_mul_pd(_mm256_mul_pd(qa, q), _mm256_mul_pd(_mm256_mul_pd(y, y), y));
+                let r3 = _mm256_mul_pd(d2, _mm256_sqrt_pd(d2));
+                let s = _mm256_div_pd(_mm256_mul_pd(qa, q), r3);
                 let inside = _mm256_and_pd(
                     _mm256_cmp_pd(d2, rc2, _CMP_LT_OQ),
                     _mm256_cmp_pd(d2, zero, _CMP_GT_OQ),
@@ -714,24 +729,18 @@ mod avx2 {
                 let (fx, fy) = (_mm256_mul_pd(s, dx), _mm256_mul_pd(s, dy));
                 ax = _mm256_add_pd(ax, fx);
                 ay = _mm256_add_pd(ay, fy);
-                let (u2, u3) = if PLANAR {
-                    (zero, zero)
-                } else {
+                let u02 = _mm256_unpacklo_pd(fx, fy); // fx0 fy0 fx2 fy2
+                let u13 = _mm256_unpackhi_pd(fx, fy); // fx1 fy1 fx3 fy3
+                add_halves(win, b[0] - base, b[2] - base, 0, u02);
+                add_halves(win, b[1] - base, b[3] - base, 0, u13);
+                if !PLANAR {
                     let fz = _mm256_mul_pd(s, dz);
                     az = _mm256_add_pd(az, fz);
-                    // fz0 0 fz2 0, fz1 0 fz3 0
-                    (_mm256_unpacklo_pd(fz, zero), _mm256_unpackhi_pd(fz, zero))
-                };
-                let u0 = _mm256_unpacklo_pd(fx, fy); // fx0 fy0 fx2 fy2
-                let u1 = _mm256_unpackhi_pd(fx, fy); // fx1 fy1 fx3 fy3
-                for (slot, v) in [
-                    (b[0], _mm256_permute2f128_pd(u0, u2, 0x20)),
-                    (b[1], _mm256_permute2f128_pd(u1, u3, 0x20)),
-                    (b[2], _mm256_permute2f128_pd(u0, u2, 0x31)),
-                    (b[3], _mm256_permute2f128_pd(u1, u3, 0x31)),
-                ] {
-                    let w = win.add(4 * (slot - base));
-                    _mm256_store_pd(w, _mm256_add_pd(_mm256_load_pd(w), v));
+                    // (fz, 0) onto (F_z, 0) of each slot.
+                    let w02 = _mm256_unpacklo_pd(fz, zero); // fz0 0 fz2 0
+                    let w13 = _mm256_unpackhi_pd(fz, zero); // fz1 0 fz3 0
+                    add_halves(win, b[0] - base, b[2] - base, 2, w02);
+                    add_halves(win, b[1] - base, b[3] - base, 2, w13);
                 }
             }
         }
@@ -752,23 +761,6 @@ mod avx2 {
 mod avx512 {
     use super::{COULOMB_CONSTANT, Quad, group_slots, lane_sum};
     use std::arch::x86_64::*;
-
-    /// [`super::inv_sqrt`] on 8 lanes (the same operations).
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn inv_sqrt(x: __m512d) -> __m512d {
-        let half = _mm512_mul_pd(_mm512_set1_pd(0.5), x);
-        let seed = _mm512_sub_epi64(
-            _mm512_set1_epi64(super::INV_SQRT_MAGIC as i64),
-            _mm512_srli_epi64(_mm512_castpd_si512(x), 1),
-        );
-        let mut y = _mm512_castsi512_pd(seed);
-        let three_halves = _mm512_set1_pd(1.5);
-        for _ in 0..4 {
-            y = _mm512_mul_pd(y, _mm512_fnmadd_pd(half, _mm512_mul_pd(y, y), three_halves));
-        }
-        y
-    }
 
     /// The 128-bit lane `L` of `v`.
     #[inline]
@@ -834,8 +826,8 @@ mod avx512 {
                         _mm512_fmadd_pd(dz, dz, _mm512_fmadd_pd(dy, dy, _mm512_mul_pd(dx, dx)));
                     (dz, d2)
                 };
-                let y = inv_sqrt(d2);
-                let s = _mm512_mul_pd(_mm512_mul_pd(qa, q), _mm512_mul_pd(_mm512_mul_pd(y, y), y));
+                let r3 = _mm512_mul_pd(d2, _mm512_sqrt_pd(d2));
+                let s = _mm512_div_pd(_mm512_mul_pd(qa, q), r3);
                 let inside = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d2, rc2)
                     & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d2, zero);
                 let s = _mm512_maskz_mov_pd(inside, s);
@@ -1152,20 +1144,6 @@ mod tests {
         let total: DVec3 = f.iter().copied().sum();
         let scale: f64 = f.iter().map(|f| f.length()).sum();
         assert!(total.length() <= 1e-13 * scale, "{total:?} vs {scale}");
-    }
-
-    /// inv_sqrt is within 2 ulp of the correctly rounded 1/sqrt(x) (what the tests of the force
-    /// formulas rely on) for x over 12 decades around the squared distances of the pair loop.
-    #[test]
-    fn inv_sqrt_is_accurate() {
-        let mut rng = Rng(17);
-        let mut worst: f64 = 0.0;
-        for _ in 0..1_000_000 {
-            let x = 10f64.powf(-14.0 + 12.0 * rng.uniform());
-            let exact = 1.0 / x.sqrt();
-            worst = worst.max(((inv_sqrt(x) - exact) / exact).abs() / f64::EPSILON);
-        }
-        assert!(worst <= 2.0, "worst error {worst} ulp");
     }
 
     /// Each vector kernel gives the bits of its portable twin (same IEEE operations in the same

@@ -29,11 +29,12 @@
 //! holds exactly pair by pair.
 //!
 //! The inner loop has no branch beyond the cut-off mask: the pair coefficient is
-//! `select(0 < r^2 < r_c^2, k_e q_a q_b / (r^2 sqrt(r^2)), 0)` (correctly rounded square root and
-//! division, so every kernel gives the same bits. On this machine's AMD EPYC cores it is 1.75x
-//! faster than the divider-free inverse square root (bit-level seed, four Newton steps) that it
-//! replaced, whose chain of 12 dependent operations the loop waited on: test `bed_coulomb_only`,
-//! best of 5, 906 -> 517 us per update on 1 thread). It runs 4 pairs at a time with AVX2 (+FMA),
+//! `select(0 < r^2 < r_c^2, k_e q_a q_b / (r^2 sqrt(r^2)), 0)`, with the correctly rounded square
+//! root and division, so that every kernel gives the same bits. On this machine's AMD EPYC cores
+//! that is 1.75x faster than the divider-free inverse square root (bit-level seed, four Newton
+//! steps) it replaced, whose chain of 12 dependent operations the loop waited on (test
+//! `bed_coulomb_only`, best of 5: 906 -> 517 us per update on 1 thread). It runs 4 pairs at a
+//! time with AVX2 (+FMA),
 //! detected at run time, else portable code of the same bits; 8 at a time with AVX-512 on
 //! request (see `RowKernel::detect`). Each vector kernel gives the same bits as the portable code
 //! of its lane count, and has a planar variant that skips the z terms (all exactly zero) when

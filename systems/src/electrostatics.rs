@@ -41,6 +41,7 @@
 //! every record has the same z.
 
 use crate::EPSILON_0;
+use crate::renumber::Permutation;
 use crate::state::{Clock, Particles, Walls};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -425,10 +426,7 @@ fn coulomb_forces(
             }
         });
     if scratch.slot_build != list.builds || scratch.slot.len() != n {
-        scratch.slot.resize(n, 0);
-        for (s, &i) in order.iter().enumerate() {
-            scratch.slot[i as usize] = s as u32;
-        }
+        scratch.slot = Permutation::new(order.clone()).old_to_new;
         scratch.slot_build = list.builds;
     }
     let chunks = n.div_ceil(CHUNK);

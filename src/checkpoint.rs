@@ -12,8 +12,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 const MAGIC: &str = "TRIBOFLOW-CHECKPOINT";
-/// Bumped whenever the layout of a persisted resource changes.
-pub const CHECKPOINT_FORMAT: u32 = 1;
+/// Bumped whenever the layout of a persisted resource changes (2: the neighbour list no longer
+/// stores reduced radii and masses).
+pub const CHECKPOINT_FORMAT: u32 = 2;
 
 #[derive(Serialize, Deserialize)]
 pub struct Checkpoint {

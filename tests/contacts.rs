@@ -292,3 +292,49 @@ fn plane_and_space_kernels_agree_bit_for_bit_on_a_planar_bed() {
     assert_eq!(plane.velocity, space.velocity);
     assert_eq!(plane.angular_velocity, space.angular_velocity);
 }
+
+/// The kernel's factored constants (k_n = (4/3) E* sqrt(R*) sqrt(delta), eta_n = alpha
+/// sqrt(m* (4/3) E* sqrt(R*)) delta^(1/4), k_t = 8 G* sqrt(R*) sqrt(delta)) against the module's
+/// equations written out with a = sqrt(R* delta): normal force, damping, first tangential spring
+/// increment and contact area. The two forms differ only in rounding order, so the tolerance is
+/// 1e-13 relative (a few hundred ulps at most for the chained square roots).
+#[test]
+fn factored_force_law_matches_the_hertz_mindlin_equations() {
+    use triboflow::systems::DVec3;
+    use triboflow::systems::contact::{
+        ContactCoefficients, ContactConstants, hertz_mindlin_force, tsuji_alpha,
+    };
+    let c = ContactCoefficients {
+        e_star: E / (2.0 * (1.0 - NU * NU)),
+        g_star: E / (2.0 * (1.0 + NU)) / (2.0 * (2.0 - NU)),
+        friction: 0.3,
+        damping_alpha: tsuji_alpha(0.9),
+    };
+    let (r_star, m_star, delta, dt) = (0.5 * R, 0.5 * mass(), 1e-7, 3.4e-8);
+    let (v_n, v_t) = (-0.02, 1e-4);
+    let n = DVec3::X;
+    let v_c = DVec3::new(v_n, v_t, 0.0);
+    let mut spring = DVec3::ZERO;
+    let k = ContactConstants::new(&c, r_star, m_star);
+    let res = hertz_mindlin_force(&k, 0.5, delta, n, v_c, dt, &mut spring);
+
+    let a = (r_star * delta).sqrt();
+    let k_n = 4.0 / 3.0 * c.e_star * a;
+    let eta_n = c.damping_alpha * (m_star * k_n).sqrt();
+    let f_n = k_n * delta - eta_n * v_n;
+    let k_t = 8.0 * c.g_star * a;
+    let spring_expected = k_t * v_t * dt;
+    let f_t = spring_expected + 0.5 * eta_n * v_t;
+    assert!(f_t.abs() < c.friction * f_n, "the test case must not slide");
+    let close = |got: f64, want: f64, what: &str| {
+        assert!(
+            (got / want - 1.0).abs() < 1e-13,
+            "{what}: kernel {got:e}, equations {want:e}"
+        );
+    };
+    close(-res.force.x, f_n, "normal force on i");
+    close(res.force.y, f_t, "tangential force on i");
+    close(spring.y, spring_expected, "tangential spring");
+    close(res.area, std::f64::consts::PI * a * a, "contact area");
+    assert_eq!(res.force.z, 0.0);
+}

@@ -8,7 +8,7 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use triboflow_systems::StepSet;
 use triboflow_systems::contact::{
-    ContactModel, HertzMindlinParams, WallContactHistory, hertz_mindlin,
+    ContactModel, HertzMindlinParams, PairConstants, WallContactHistory, hertz_mindlin,
 };
 use triboflow_systems::diagnostics as diag;
 use triboflow_systems::integrate::leapfrog;
@@ -141,6 +141,7 @@ impl SystemPlugin for HertzMindlinParams {
         let n = ctx.world.resource::<Particles>().len() * model.wall_count;
         ctx.world.insert_resource(model);
         ctx.world.insert_resource(WallContactHistory::new(n));
+        ctx.world.insert_resource(PairConstants::default());
         ctx.persist::<WallContactHistory>("wall_contact_history");
         ctx.add_system(hertz_mindlin);
         Ok(())

@@ -12,7 +12,7 @@
 //!   (mu the geometric mean of the two frictions, F_n clipped at 0 for the cap);
 //! - contact area S = pi a^2 = pi R* delta, whose maximum per collision is kept for charging.
 
-use crate::neighbour::{NeighbourList, PairForce, PairHistory, Reduced};
+use crate::neighbour::{NeighbourList, PairForce, PairHistory, row_pairs};
 use crate::parallel::{CHUNK, chunk_ranges, split_at_bounds};
 use crate::state::*;
 use bevy_ecs::prelude::*;
@@ -120,6 +120,37 @@ impl ContactCoefficients {
     }
 }
 
+/// The constants of the force law of one contact, from its coefficients, reduced radius R* and
+/// reduced mass m*. With s = sqrt(delta): k_n = `normal` s, eta_n = `damping` sqrt(s),
+/// k_t = `tangential` s, S = `area` delta (the module's equations, with a = sqrt(R*) s).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactConstants {
+    /// (4/3) E* sqrt(R*) \[N m^-3/2\].
+    pub normal: f64,
+    /// alpha sqrt(m* (4/3) E* sqrt(R*)) \[kg s^-1 m^-1/4\] (0: elastic).
+    pub damping: f64,
+    /// 8 G* sqrt(R*) \[N m^-3/2\].
+    pub tangential: f64,
+    /// Friction coefficient mu [-].
+    pub friction: f64,
+    /// pi R* \[m\].
+    pub area: f64,
+}
+
+impl ContactConstants {
+    pub fn new(c: &ContactCoefficients, r_star: f64, m_star: f64) -> Self {
+        let sqrt_r = r_star.sqrt();
+        let normal = 4.0 / 3.0 * c.e_star * sqrt_r;
+        ContactConstants {
+            normal,
+            damping: c.damping_alpha * (m_star * normal).sqrt(),
+            tangential: 8.0 * c.g_star * sqrt_r,
+            friction: c.friction,
+            area: std::f64::consts::PI * r_star,
+        }
+    }
+}
+
 /// The contact model of a run: coefficients per species pair and per species-wall pair.
 #[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ContactModel {
@@ -158,6 +189,33 @@ impl ContactModel {
             wall,
             tangential_damping_ratio: params.tangential_damping_ratio,
         }
+    }
+}
+
+/// The force-law constants of every listed pair, in list order: derived state, recomputed at
+/// each neighbour-list build (R* and m* of the pair, coefficients of its species pair).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct PairConstants {
+    constants: Vec<ContactConstants>,
+    /// The list build they belong to (`NeighbourList::builds`; 0: none yet).
+    build: u64,
+}
+
+impl PairConstants {
+    fn update(&mut self, model: &ContactModel, list: &NeighbourList, p: &Particles) {
+        let ns = model.species_count;
+        self.constants = row_pairs(&list.row_start)
+            .map(|(i, k)| {
+                let j = list.partner[k] as usize;
+                let (ri, rj, mi, mj) = (p.radius[i], p.radius[j], p.mass[i], p.mass[j]);
+                ContactConstants::new(
+                    &model.pair[p.species[i] as usize * ns + p.species[j] as usize],
+                    ri * rj / (ri + rj),
+                    mi * mj / (mi + mj),
+                )
+            })
+            .collect();
+        self.build = list.builds;
     }
 }
 
@@ -241,6 +299,10 @@ pub trait ContactSpace:
     fn to_space(self) -> DVec3;
     fn spin_from_space(w: DVec3) -> Self::Spin;
     fn spin_to_space(w: Self::Spin) -> DVec3;
+    /// `target += self`, touching only the components this space uses.
+    fn add_to_space(self, target: &mut DVec3);
+    /// `target += w`, touching only the components this space uses.
+    fn spin_add_to_space(w: Self::Spin, target: &mut DVec3);
 }
 
 impl ContactSpace for DVec3 {
@@ -278,6 +340,14 @@ impl ContactSpace for DVec3 {
     #[inline(always)]
     fn spin_to_space(w: DVec3) -> DVec3 {
         w
+    }
+    #[inline(always)]
+    fn add_to_space(self, target: &mut DVec3) {
+        *target += self;
+    }
+    #[inline(always)]
+    fn spin_add_to_space(w: DVec3, target: &mut DVec3) {
+        *target += w;
     }
 }
 
@@ -319,6 +389,15 @@ impl ContactSpace for DVec2 {
     fn spin_to_space(w: f64) -> DVec3 {
         DVec3::new(0.0, 0.0, w)
     }
+    #[inline(always)]
+    fn add_to_space(self, target: &mut DVec3) {
+        target.x += self.x;
+        target.y += self.y;
+    }
+    #[inline(always)]
+    fn spin_add_to_space(w: f64, target: &mut DVec3) {
+        target.z += w;
+    }
 }
 
 /// What one contact evaluation gives.
@@ -331,36 +410,29 @@ pub struct ContactResult<V: ContactSpace> {
     pub area: f64,
 }
 
-/// Hertz + Mindlin force on body i of a touching pair (delta > 0), n the unit vector from i to
-/// the contact, `v_c` the velocity of body j relative to body i at the contact point [m/s].
-/// Updates the tangential spring in `spring`.
+/// Hertz + Mindlin force on body i of a touching pair (delta > 0) with constants `k`, n the unit
+/// vector from i to the contact, `v_c` the velocity of body j relative to body i at the contact
+/// point [m/s]. Updates the tangential spring in `spring`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub fn hertz_mindlin_force<V: ContactSpace>(
-    c: &ContactCoefficients,
+    k: &ContactConstants,
     tangential_damping_ratio: f64,
     delta: f64,
     n: V,
-    r_star: f64,
-    m_star: f64,
     v_c: V,
     dt: f64,
     spring: &mut V,
 ) -> ContactResult<V> {
-    let a = (r_star * delta).sqrt();
-    let k_n = 4.0 / 3.0 * c.e_star * a;
+    let s_delta = delta.sqrt();
+    let k_n = k.normal * s_delta;
     let v_n = v_c.dot(n);
     let v_t = v_c - n * v_n;
-    let eta_n = if c.damping_alpha > 0.0 {
-        c.damping_alpha * (m_star * k_n).sqrt()
-    } else {
-        0.0
-    };
+    let eta_n = k.damping * s_delta.sqrt();
     let f_n = k_n * delta - eta_n * v_n;
-    let k_t = 8.0 * c.g_star * a;
+    let k_t = k.tangential * s_delta;
     let mut s = *spring - n * spring.dot(n) + v_t * (k_t * dt);
     let mut f_t = s + v_t * (tangential_damping_ratio * eta_n);
-    let cap = c.friction * f_n.max(0.0);
+    let cap = k.friction * f_n.max(0.0);
     let f_t2 = f_t.length_squared();
     if f_t2 > cap * cap {
         f_t *= cap / f_t2.sqrt();
@@ -370,7 +442,7 @@ pub fn hertz_mindlin_force<V: ContactSpace>(
     ContactResult {
         force: f_t - n * f_n,
         arm: V::moment(n, f_t),
-        area: std::f64::consts::PI * r_star * delta,
+        area: k.area * delta,
     }
 }
 
@@ -446,6 +518,7 @@ pub fn hertz_mindlin(
     mut particles: ResMut<Particles>,
     mut events: ResMut<ContactEvents>,
     mut stats: ResMut<ContactStats>,
+    mut constants: ResMut<PairConstants>,
 ) {
     let args = (
         &*model,
@@ -456,6 +529,7 @@ pub fn hertz_mindlin(
         &mut *particles,
         &mut *events,
         &mut *stats,
+        &mut *constants,
     );
     match column.dimension {
         Dimension::Quasi2d { .. } => contact_forces::<DVec2>(args),
@@ -472,6 +546,7 @@ type ContactArgs<'a> = (
     &'a mut Particles,
     &'a mut ContactEvents,
     &'a mut ContactStats,
+    &'a mut PairConstants,
 );
 
 /// The particle arrays the contact kernel reads.
@@ -507,7 +582,7 @@ struct RowInputs<'a> {
     p: Bodies<'a>,
     row_start: &'a [u32],
     partner: &'a [u32],
-    reduced: &'a [Reduced],
+    constants: &'a [ContactConstants],
     record_ends: bool,
     record_gains: bool,
 }
@@ -537,7 +612,7 @@ fn contact_rows<V: ContactSpace>(
     rows: Range<usize>,
     near: &[(u32, u16)],
 ) {
-    let (p, ns, nw) = (&inp.p, inp.model.species_count, inp.walls.len());
+    let (p, nw) = (&inp.p, inp.walls.len());
     let ratio = inp.model.tangential_damping_ratio;
     let chunk_end = out.base + out.force.len();
     let mut near = near.iter().peekable();
@@ -549,7 +624,6 @@ fn contact_rows<V: ContactSpace>(
         );
         let spin_i = V::spin_from_space(p.angular_velocity[i]) * ri;
         let si = p.species[i] as usize;
-        let row_coeffs = &inp.model.pair[si * ns..(si + 1) * ns];
         let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
         for k in inp.row_start[i] as usize..inp.row_start[i + 1] as usize {
             let j = inp.partner[k] as usize;
@@ -572,14 +646,11 @@ fn contact_rows<V: ContactSpace>(
             let spin = spin_i + V::spin_from_space(p.angular_velocity[j]) * rj;
             let v_c = V::from_space(p.velocity[j]) - vi - V::spin_cross(spin, nrm);
             let mut spring = V::from_space(h.tangential_force);
-            let rm = inp.reduced[k];
             let res = hertz_mindlin_force(
-                &row_coeffs[p.species[j] as usize],
+                &inp.constants[k],
                 ratio,
                 rsum - dist,
                 nrm,
-                rm.radius,
-                rm.mass,
                 v_c,
                 inp.dt,
                 &mut spring,
@@ -595,8 +666,8 @@ fn contact_rows<V: ContactSpace>(
             f += res.force;
             arm += res.arm;
             if j < chunk_end {
-                out.force[j - out.base] -= res.force.to_space();
-                out.torque[j - out.base] += V::spin_to_space(res.arm * rj);
+                (-res.force).add_to_space(&mut out.force[j - out.base]);
+                V::spin_add_to_space(res.arm * rj, &mut out.torque[j - out.base]);
             } else {
                 out.pair_force[slot] = PairForce {
                     force: res.force.to_space(),
@@ -616,31 +687,22 @@ fn contact_rows<V: ContactSpace>(
             let nrm = -V::from_space(wall.normal);
             let v_c = -(vi + V::spin_cross(spin_i, nrm));
             let mut spring = V::from_space(h.tangential_force);
-            let res = hertz_mindlin_force(
-                &inp.model.wall[si * nw + w],
-                ratio,
-                delta,
-                nrm,
-                ri,
-                p.mass[i],
-                v_c,
-                inp.dt,
-                &mut spring,
-            );
+            let k = ContactConstants::new(&inp.model.wall[si * nw + w], ri, p.mass[i]);
+            let res = hertz_mindlin_force(&k, ratio, delta, nrm, v_c, inp.dt, &mut spring);
             h.tangential_force = spring.to_space();
             out.tally
                 .touch(h, res.area, i, Partner::Wall(w as u16), inp.record_gains);
             f += res.force;
             arm += res.arm;
         }
-        out.force[i - out.base] += f.to_space();
-        out.torque[i - out.base] += V::spin_to_space(arm * ri);
+        f.add_to_space(&mut out.force[i - out.base]);
+        V::spin_add_to_space(arm * ri, &mut out.torque[i - out.base]);
     }
 }
 
 /// The two passes of [`hertz_mindlin`] in the space `V`.
 fn contact_forces<V: ContactSpace>(
-    (model, dt, walls, list, wall_history, p, events, stats): ContactArgs,
+    (model, dt, walls, list, wall_history, p, events, stats, constants): ContactArgs,
 ) {
     let n = p.len();
     let nw = walls.walls.len();
@@ -649,6 +711,9 @@ fn contact_forces<V: ContactSpace>(
     }
     if wall_history.near_build != list.builds {
         wall_history.update_near(list, p, &walls.walls);
+    }
+    if constants.build != list.builds {
+        constants.update(model, list, p);
     }
     events.ended.clear();
     events.area_gains.clear();
@@ -675,7 +740,7 @@ fn contact_forces<V: ContactSpace>(
         p: bodies,
         row_start: &list.row_start,
         partner: &list.partner,
-        reduced: &list.reduced,
+        constants: &constants.constants,
         record_ends: events.record_ends,
         record_gains: events.record_area_gains,
     };
@@ -727,8 +792,8 @@ fn contact_forces<V: ContactSpace>(
                     f += V::from_space(pf.force);
                     arm += V::spin_from_space(pf.arm);
                 }
-                *f_j -= f.to_space();
-                *t_j += V::spin_to_space(arm * inp.p.radius[j]);
+                (-f).add_to_space(f_j);
+                V::spin_add_to_space(arm * inp.p.radius[j], t_j);
             }
         });
 

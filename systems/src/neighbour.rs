@@ -39,14 +39,6 @@ pub struct PairForce {
     pub arm: DVec3,
 }
 
-/// Reduced radius R* = R_i R_j / (R_i + R_j) \[m\] and mass m* = m_i m_j / (m_i + m_j) \[kg\] of a
-/// listed pair, computed when the list is built (two divisions fewer per pair and step).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Reduced {
-    pub radius: f64,
-    pub mass: f64,
-}
-
 /// The half Verlet list with contact history (see the module docs).
 #[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct NeighbourList {
@@ -55,7 +47,6 @@ pub struct NeighbourList {
     pub row_start: Vec<u32>,
     pub partner: Vec<u32>,
     pub history: Vec<PairHistory>,
-    pub reduced: Vec<Reduced>,
     pub pair_force: Vec<PairForce>,
     pub column_start: Vec<u32>,
     pub column_pair: Vec<u32>,
@@ -174,7 +165,7 @@ impl NeighbourList {
     }
 
     /// Installs the rows (`row_start`, `partner` sorted within each row, `history`) and derives
-    /// the transpose, the reduced radii and masses and the zeroed pair forces.
+    /// the transpose and the zeroed pair forces.
     fn set_rows(
         &mut self,
         p: &Particles,
@@ -201,15 +192,6 @@ impl NeighbourList {
             fill[j] += 1;
         }
         self.pair_force = vec![PairForce::default(); partner.len()];
-        self.reduced = row_pairs(&row_start)
-            .map(|(i, k)| {
-                let j = partner[k] as usize;
-                Reduced {
-                    radius: p.radius[i] * p.radius[j] / (p.radius[i] + p.radius[j]),
-                    mass: p.mass[i] * p.mass[j] / (p.mass[i] + p.mass[j]),
-                }
-            })
-            .collect();
         self.row_start = row_start;
         self.partner = partner;
         self.history = history;
@@ -277,7 +259,7 @@ impl NeighbourList {
 }
 
 /// The (row i, slot k) of every listed pair, in list order.
-fn row_pairs(row_start: &[u32]) -> impl Iterator<Item = (usize, usize)> + '_ {
+pub(crate) fn row_pairs(row_start: &[u32]) -> impl Iterator<Item = (usize, usize)> + '_ {
     row_start
         .windows(2)
         .enumerate()

@@ -1297,7 +1297,9 @@ mod tests {
 #[cfg(test)]
 mod timing {
     use super::*;
-    use crate::contact::{ContactModel, HertzMindlinParams, WallContactHistory, hertz_mindlin};
+    use crate::contact::{
+        ContactModel, HertzMindlinParams, PairConstants, WallContactHistory, hertz_mindlin,
+    };
     use crate::integrate::leapfrog;
     use crate::neighbour::{NeighbourList, neighbour_grid};
     use crate::state::*;
@@ -1366,6 +1368,7 @@ mod timing {
         let mut list = NeighbourList::new(1e-5);
         list.rebuild(&p);
         w.insert_resource(WallContactHistory::new(p.len() * 3));
+        w.insert_resource(PairConstants::default());
         w.insert_resource(CoulombState::new(500e-6, 25e-6, 1));
         w.insert_resource(p);
         w.insert_resource(species);

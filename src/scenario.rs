@@ -364,14 +364,15 @@ impl Scenario {
 
     /// Applies an override `key.path=value`: the path walks struct fields, list indices or the
     /// `name` of list elements (e.g. `systems.hertz_mindlin.params.restitution=0.5`,
-    /// `species.0.radius=5e-5`, `duration=0.1`). The value is JSON (numbers, strings in quotes,
-    /// null) or, failing that, a bare string.
+    /// `species.0.radius=5e-5`, `duration=0.1`, `particles.Csv.path=bed.csv`). The value is JSON
+    /// (numbers, strings in quotes, null) or, failing that, a bare string; a value with fields
+    /// (a RON struct or enum variant) is set one field at a time.
     pub fn set(&mut self, assignment: &str, registry: &Arc<Registry>) -> Result<(), String> {
-        let (path, value) = assignment
+        let (path, value_text) = assignment
             .split_once('=')
             .ok_or_else(|| format!("--set `{assignment}`: expected key.path=value"))?;
-        let value: serde_json::Value = serde_json::from_str(value)
-            .unwrap_or_else(|_| serde_json::Value::String(value.to_string()));
+        let value: serde_json::Value = serde_json::from_str(value_text)
+            .unwrap_or_else(|_| serde_json::Value::String(value_text.to_string()));
         let mut tree = serde_json::to_value(&*self).map_err(|e| e.to_string())?;
         let mut node = &mut tree;
         for key in path.split('.') {
@@ -402,8 +403,16 @@ impl Scenario {
             };
         }
         *node = value;
-        let updated: Scenario = with_registry(registry, || serde_json::from_value(tree))
-            .map_err(|e| format!("--set `{assignment}`: {e}"))?;
+        let updated: Scenario =
+            with_registry(registry, || serde_json::from_value(tree)).map_err(|e| {
+                let hint = if value_text.contains('(') {
+                    " (a value with fields is set one field at a time: the variant, then the \
+                     field, e.g. `particles.Csv.path=bed.csv`)"
+                } else {
+                    ""
+                };
+                format!("--set `{assignment}`: {e}{hint}")
+            })?;
         *self = updated;
         Ok(())
     }

@@ -101,4 +101,17 @@ fn set_overrides_reach_nested_parameters_and_reject_unknown_paths() {
         .set("systems.hertz_mindlin.params.restitution=3", &registry)
         .unwrap_err();
     assert!(err.contains("restitution must be in (0, 1]"), "{err}");
+    let err = loaded
+        .scenario
+        .set(r#"particles=Insert(count: 10)"#, &registry)
+        .unwrap_err();
+    assert!(err.contains("e.g. `particles.Csv.path=bed.csv`"), "{err}");
+    loaded
+        .scenario
+        .set("particles.Insert.count=100", &registry)
+        .unwrap();
+    match &loaded.scenario.particles {
+        triboflow::scenario::ParticleSource::Insert { count, .. } => assert_eq!(*count, 100),
+        other => panic!("{other:?}"),
+    }
 }

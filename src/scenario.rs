@@ -406,10 +406,12 @@ impl Scenario {
         let updated: Scenario =
             with_registry(registry, || serde_json::from_value(tree)).map_err(|e| {
                 let hint = if value_text.contains('(') {
-                    " (a value with fields is set one field at a time: the variant, then the \
-                     field, e.g. `particles.Csv.path=bed.csv`)"
+                    format!(
+                        " (a value with fields is set one field at a time, \
+                         `{path}.Variant.field=value`, e.g. `particles.Csv.path=bed.csv`)"
+                    )
                 } else {
-                    ""
+                    String::new()
                 };
                 format!("--set `{assignment}`: {e}{hint}")
             })?;

@@ -226,9 +226,10 @@ pub struct WallContactHistory {
     pub history: Vec<PairHistory>,
     /// The pairs (i, wall), ascending, with a wall distance below R_i + skin/2 at the last list
     /// build, or touching then: no particle moves more than skin/2 between builds, so no other
-    /// pair can touch. Derived state, not persisted: rebuilt on the first step after a restart.
+    /// pair can touch. Each with its force-law constants (R* = R_i, m* = m_i). Derived state,
+    /// not persisted: rebuilt on the first step after a restart.
     #[serde(skip)]
-    near: Vec<(u32, u16)>,
+    near: Vec<(u32, u16, ContactConstants)>,
     /// The list build `near` belongs to (`NeighbourList::builds`; 0: none yet).
     #[serde(skip)]
     near_build: u64,
@@ -244,14 +245,22 @@ impl WallContactHistory {
     }
 
     /// Lists the pairs that can touch before the next list build (see `near`).
-    fn update_near(&mut self, list: &NeighbourList, p: &Particles, walls: &[Wall]) {
+    fn update_near(
+        &mut self,
+        model: &ContactModel,
+        list: &NeighbourList,
+        p: &Particles,
+        walls: &[Wall],
+    ) {
         let nw = walls.len();
         self.near.clear();
         for (i, x) in list.reference_position.iter().enumerate() {
             for (w, wall) in walls.iter().enumerate() {
                 let touching = self.history[i * nw + w].max_area > 0.0;
                 if touching || wall.distance(*x) < p.radius[i] + 0.5 * list.skin {
-                    self.near.push((i as u32, w as u16));
+                    let c = &model.wall[p.species[i] as usize * nw + w];
+                    let k = ContactConstants::new(c, p.radius[i], p.mass[i]);
+                    self.near.push((i as u32, w as u16, k));
                 }
             }
         }
@@ -555,8 +564,6 @@ struct Bodies<'a> {
     velocity: &'a [DVec3],
     angular_velocity: &'a [DVec3],
     radius: &'a [f64],
-    mass: &'a [f64],
-    species: &'a [u16],
 }
 
 impl<'a> Bodies<'a> {
@@ -567,8 +574,6 @@ impl<'a> Bodies<'a> {
             velocity: &p.velocity,
             angular_velocity: &p.angular_velocity,
             radius: &p.radius,
-            mass: &p.mass,
-            species: &p.species,
         };
         (bodies, &mut p.force, &mut p.torque)
     }
@@ -610,7 +615,7 @@ fn contact_rows<V: ContactSpace>(
     inp: &RowInputs,
     out: &mut RowOutputs,
     rows: Range<usize>,
-    near: &[(u32, u16)],
+    near: &[(u32, u16, ContactConstants)],
 ) {
     let (p, nw) = (&inp.p, inp.walls.len());
     let ratio = inp.model.tangential_damping_ratio;
@@ -623,7 +628,6 @@ fn contact_rows<V: ContactSpace>(
             p.radius[i],
         );
         let spin_i = V::spin_from_space(p.angular_velocity[i]) * ri;
-        let si = p.species[i] as usize;
         let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
         for k in inp.row_start[i] as usize..inp.row_start[i + 1] as usize {
             let j = inp.partner[k] as usize;
@@ -675,8 +679,8 @@ fn contact_rows<V: ContactSpace>(
                 };
             }
         }
-        while let Some(&(_, w)) = near.next_if(|&&(ni, _)| ni as usize == i) {
-            let (w, wall) = (w as usize, &inp.walls[w as usize]);
+        while let Some((_, w, k)) = near.next_if(|&&(ni, _, _)| ni as usize == i) {
+            let (w, wall) = (*w as usize, &inp.walls[*w as usize]);
             let h = &mut out.wall_history[(i - out.base) * nw + w];
             let delta = ri - wall.distance(p.position[i]);
             if delta <= 0.0 {
@@ -687,8 +691,7 @@ fn contact_rows<V: ContactSpace>(
             let nrm = -V::from_space(wall.normal);
             let v_c = -(vi + V::spin_cross(spin_i, nrm));
             let mut spring = V::from_space(h.tangential_force);
-            let k = ContactConstants::new(&inp.model.wall[si * nw + w], ri, p.mass[i]);
-            let res = hertz_mindlin_force(&k, ratio, delta, nrm, v_c, inp.dt, &mut spring);
+            let res = hertz_mindlin_force(k, ratio, delta, nrm, v_c, inp.dt, &mut spring);
             h.tangential_force = spring.to_space();
             out.tally
                 .touch(h, res.area, i, Partner::Wall(w as u16), inp.record_gains);
@@ -710,7 +713,7 @@ fn contact_forces<V: ContactSpace>(
         *wall_history = WallContactHistory::new(n * nw);
     }
     if wall_history.near_build != list.builds {
-        wall_history.update_near(list, p, &walls.walls);
+        wall_history.update_near(model, list, p, &walls.walls);
     }
     if constants.build != list.builds {
         constants.update(model, list, p);
@@ -730,7 +733,7 @@ fn contact_forces<V: ContactSpace>(
     let near = &wall_history.near;
     let near_bounds: Vec<usize> = particle_bounds
         .iter()
-        .map(|&b| near.partition_point(|&(i, _)| (i as usize) < b))
+        .map(|&b| near.partition_point(|&(i, _, _)| (i as usize) < b))
         .collect();
     let (bodies, force, torque) = Bodies::split(p);
     let inp = RowInputs {

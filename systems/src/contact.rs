@@ -197,6 +197,8 @@ impl ContactModel {
 #[derive(Resource, Clone, Debug, Default)]
 pub struct PairConstants {
     constants: Vec<ContactConstants>,
+    /// The first member i of each listed pair.
+    first: Vec<u32>,
     /// The list build they belong to (`NeighbourList::builds`; 0: none yet).
     build: u64,
 }
@@ -215,6 +217,7 @@ impl PairConstants {
                 )
             })
             .collect();
+        self.first = row_pairs(&list.row_start).map(|(i, _)| i as u32).collect();
         self.build = list.builds;
     }
 }
@@ -586,6 +589,7 @@ struct RowInputs<'a> {
     walls: &'a [Wall],
     p: Bodies<'a>,
     row_start: &'a [u32],
+    first: &'a [u32],
     partner: &'a [u32],
     constants: &'a [ContactConstants],
     record_ends: bool,
@@ -605,11 +609,12 @@ struct RowOutputs<'a> {
     tally: ChunkTally,
 }
 
-/// Pass 1 of [`hertz_mindlin`] on the rows `rows` (one chunk): for each particle i, the pairs
-/// (i, j > i) of its row and its wall contacts among `near` (the chunk's candidate pairs). The
-/// sum on i goes straight to its force and torque, and so does the pair force on j (minus the
-/// force on i, same arm) when j is in the chunk; for j beyond it, the force waits in the pair's
-/// slot for pass 2.
+/// Pass 1 of [`hertz_mindlin`] on the rows `rows` (one chunk): the pairs (i, j > i) of the
+/// chunk's rows, in list order, then its wall contacts among `near` (the chunk's candidate pairs).
+/// Each pair force goes straight to the force and torque of i, and so does minus it (same arm)
+/// to j when j is in the chunk; for j beyond it, the force waits in the pair's slot for pass 2.
+/// One flat loop over the chunk's pairs, not one per row: rows are short (about 2.4 pairs on
+/// the reference bed) and of varying length, so a loop per row mispredicts its exit.
 #[inline(always)]
 fn contact_rows<V: ContactSpace>(
     inp: &RowInputs,
@@ -620,86 +625,81 @@ fn contact_rows<V: ContactSpace>(
     let (p, nw) = (&inp.p, inp.walls.len());
     let ratio = inp.model.tangential_damping_ratio;
     let chunk_end = out.base + out.force.len();
-    let mut near = near.iter().peekable();
-    for i in rows {
-        let (xi, vi, ri) = (
-            V::from_space(p.position[i]),
-            V::from_space(p.velocity[i]),
-            p.radius[i],
-        );
-        let spin_i = V::spin_from_space(p.angular_velocity[i]) * ri;
-        let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
-        for k in inp.row_start[i] as usize..inp.row_start[i + 1] as usize {
-            let j = inp.partner[k] as usize;
-            let slot = k - out.pair_base;
-            let h = &mut out.history[slot];
-            let d = V::from_space(p.position[j]) - xi;
-            let dist2 = d.length_squared();
-            let rj = p.radius[j];
-            let rsum = ri + rj;
-            if dist2 >= rsum * rsum {
-                out.tally
-                    .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
-                if j >= chunk_end {
-                    out.pair_force[slot] = PairForce::default();
-                }
-                continue;
-            }
-            let dist = dist2.sqrt();
-            let nrm = d * (1.0 / dist);
-            let spin = spin_i + V::spin_from_space(p.angular_velocity[j]) * rj;
-            let v_c = V::from_space(p.velocity[j]) - vi - V::spin_cross(spin, nrm);
-            let mut spring = V::from_space(h.tangential_force);
-            let res = hertz_mindlin_force(
-                &inp.constants[k],
-                ratio,
-                rsum - dist,
-                nrm,
-                v_c,
-                inp.dt,
-                &mut spring,
-            );
-            h.tangential_force = spring.to_space();
-            out.tally.touch(
-                h,
-                res.area,
-                i,
-                Partner::Particle(j as u32),
-                inp.record_gains,
-            );
-            f += res.force;
-            arm += res.arm;
-            if j < chunk_end {
-                (-res.force).add_to_space(&mut out.force[j - out.base]);
-                V::spin_add_to_space(res.arm * rj, &mut out.torque[j - out.base]);
-            } else {
-                out.pair_force[slot] = PairForce {
-                    force: res.force.to_space(),
-                    arm: V::spin_to_space(res.arm),
-                };
-            }
-        }
-        while let Some((_, w, k)) = near.next_if(|&&(ni, _, _)| ni as usize == i) {
-            let (w, wall) = (*w as usize, &inp.walls[*w as usize]);
-            let h = &mut out.wall_history[(i - out.base) * nw + w];
-            let delta = ri - wall.distance(p.position[i]);
-            if delta <= 0.0 {
-                out.tally
-                    .separate(h, i, Partner::Wall(w as u16), inp.record_ends);
-                continue;
-            }
-            let nrm = -V::from_space(wall.normal);
-            let v_c = -(vi + V::spin_cross(spin_i, nrm));
-            let mut spring = V::from_space(h.tangential_force);
-            let res = hertz_mindlin_force(k, ratio, delta, nrm, v_c, inp.dt, &mut spring);
-            h.tangential_force = spring.to_space();
+    let pairs = inp.row_start[rows.start] as usize..inp.row_start[rows.end] as usize;
+    for k in pairs {
+        let (i, j) = (inp.first[k] as usize, inp.partner[k] as usize);
+        let slot = k - out.pair_base;
+        let h = &mut out.history[slot];
+        let xi = V::from_space(p.position[i]);
+        let d = V::from_space(p.position[j]) - xi;
+        let dist2 = d.length_squared();
+        let (ri, rj) = (p.radius[i], p.radius[j]);
+        let rsum = ri + rj;
+        if dist2 >= rsum * rsum {
             out.tally
-                .touch(h, res.area, i, Partner::Wall(w as u16), inp.record_gains);
-            f += res.force;
-            arm += res.arm;
+                .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
+            if j >= chunk_end {
+                out.pair_force[slot] = PairForce::default();
+            }
+            continue;
         }
-        f.add_to_space(&mut out.force[i - out.base]);
-        V::spin_add_to_space(arm * ri, &mut out.torque[i - out.base]);
+        let dist = dist2.sqrt();
+        let nrm = d * (1.0 / dist);
+        let spin = V::spin_from_space(p.angular_velocity[i]) * ri
+            + V::spin_from_space(p.angular_velocity[j]) * rj;
+        let v_c =
+            V::from_space(p.velocity[j]) - V::from_space(p.velocity[i]) - V::spin_cross(spin, nrm);
+        let mut spring = V::from_space(h.tangential_force);
+        let res = hertz_mindlin_force(
+            &inp.constants[k],
+            ratio,
+            rsum - dist,
+            nrm,
+            v_c,
+            inp.dt,
+            &mut spring,
+        );
+        h.tangential_force = spring.to_space();
+        out.tally.touch(
+            h,
+            res.area,
+            i,
+            Partner::Particle(j as u32),
+            inp.record_gains,
+        );
+        res.force.add_to_space(&mut out.force[i - out.base]);
+        V::spin_add_to_space(res.arm * ri, &mut out.torque[i - out.base]);
+        if j < chunk_end {
+            (-res.force).add_to_space(&mut out.force[j - out.base]);
+            V::spin_add_to_space(res.arm * rj, &mut out.torque[j - out.base]);
+        } else {
+            out.pair_force[slot] = PairForce {
+                force: res.force.to_space(),
+                arm: V::spin_to_space(res.arm),
+            };
+        }
+    }
+    for (i, w, k) in near {
+        let (i, w) = (*i as usize, *w as usize);
+        let wall = &inp.walls[w];
+        let h = &mut out.wall_history[(i - out.base) * nw + w];
+        let ri = p.radius[i];
+        let delta = ri - wall.distance(p.position[i]);
+        if delta <= 0.0 {
+            out.tally
+                .separate(h, i, Partner::Wall(w as u16), inp.record_ends);
+            continue;
+        }
+        let nrm = -V::from_space(wall.normal);
+        let spin_i = V::spin_from_space(p.angular_velocity[i]) * ri;
+        let v_c = -(V::from_space(p.velocity[i]) + V::spin_cross(spin_i, nrm));
+        let mut spring = V::from_space(h.tangential_force);
+        let res = hertz_mindlin_force(k, ratio, delta, nrm, v_c, inp.dt, &mut spring);
+        h.tangential_force = spring.to_space();
+        out.tally
+            .touch(h, res.area, i, Partner::Wall(w as u16), inp.record_gains);
+        res.force.add_to_space(&mut out.force[i - out.base]);
+        V::spin_add_to_space(res.arm * ri, &mut out.torque[i - out.base]);
     }
 }
 
@@ -742,6 +742,7 @@ fn contact_forces<V: ContactSpace>(
         walls: &walls.walls,
         p: bodies,
         row_start: &list.row_start,
+        first: &constants.first,
         partner: &list.partner,
         constants: &constants.constants,
         record_ends: events.record_ends,

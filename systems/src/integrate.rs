@@ -32,19 +32,26 @@ pub fn leapfrog(
         .zip(p.inv_mass.par_chunks(CHUNK))
         .zip(p.inv_inertia.par_chunks(CHUNK))
         .for_each(|((((((x, v), w), f), t), inv_m), inv_i)| {
-            for k in 0..x.len() {
-                let mut vk = v[k] + dt * (f[k] * inv_m[k] + g);
-                let mut wk = w[k] + (dt * inv_i[k]) * t[k];
+            let masses = inv_m.iter().zip(inv_i);
+            for ((((x, v), w), (f, t)), (inv_m, inv_i)) in x
+                .iter_mut()
+                .zip(v)
+                .zip(w)
+                .zip(f.iter_mut().zip(t))
+                .zip(masses)
+            {
+                let mut vk = *v + dt * (*f * *inv_m + g);
+                let mut wk = *w + (dt * inv_i) * *t;
                 if planar {
                     vk.z = 0.0;
                     wk.x = 0.0;
                     wk.y = 0.0;
                 }
-                v[k] = vk;
-                w[k] = wk;
-                x[k] += dt * vk;
-                f[k] = DVec3::ZERO;
-                t[k] = DVec3::ZERO;
+                *v = vk;
+                *w = wk;
+                *x += dt * vk;
+                *f = DVec3::ZERO;
+                *t = DVec3::ZERO;
             }
         });
 }

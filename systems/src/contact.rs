@@ -580,6 +580,19 @@ impl<'a> Bodies<'a> {
         };
         (bodies, &mut p.force, &mut p.torque)
     }
+
+    /// The same arrays cut to the length of `position`: once an index passed the check of one,
+    /// the compiler drops the checks of the others.
+    #[inline(always)]
+    fn same_length(&self) -> Bodies<'a> {
+        let n = self.position.len();
+        Bodies {
+            position: self.position,
+            velocity: &self.velocity[..n],
+            angular_velocity: &self.angular_velocity[..n],
+            radius: &self.radius[..n],
+        }
+    }
 }
 
 /// The read-only inputs of a chunk of rows.
@@ -599,7 +612,6 @@ struct RowInputs<'a> {
 /// The outputs of a chunk of rows: its slices of the pair arrays (from the chunk's first pair),
 /// of the particle arrays (from its first particle) and of the wall histories.
 struct RowOutputs<'a> {
-    pair_base: usize,
     base: usize,
     history: &'a mut [PairHistory],
     pair_force: &'a mut [PairForce],
@@ -622,14 +634,18 @@ fn contact_rows<V: ContactSpace>(
     rows: Range<usize>,
     near: &[(u32, u16, ContactConstants)],
 ) {
-    let (p, nw) = (&inp.p, inp.walls.len());
+    let (p, nw) = (inp.p.same_length(), inp.walls.len());
     let ratio = inp.model.tangential_damping_ratio;
     let chunk_end = out.base + out.force.len();
+    let force = &mut *out.force;
+    let torque = &mut out.torque[..force.len()];
     let pairs = inp.row_start[rows.start] as usize..inp.row_start[rows.end] as usize;
-    for k in pairs {
-        let (i, j) = (inp.first[k] as usize, inp.partner[k] as usize);
-        let slot = k - out.pair_base;
-        let h = &mut out.history[slot];
+    let members = inp.first[pairs.clone()]
+        .iter()
+        .zip(&inp.partner[pairs.clone()]);
+    let slots = out.history.iter_mut().zip(out.pair_force.iter_mut());
+    for (((&i, &j), (h, pair_force)), k) in members.zip(slots).zip(&inp.constants[pairs]) {
+        let (i, j) = (i as usize, j as usize);
         let xi = V::from_space(p.position[i]);
         let d = V::from_space(p.position[j]) - xi;
         let dist2 = d.length_squared();
@@ -639,7 +655,7 @@ fn contact_rows<V: ContactSpace>(
             out.tally
                 .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
             if j >= chunk_end {
-                out.pair_force[slot] = PairForce::default();
+                *pair_force = PairForce::default();
             }
             continue;
         }
@@ -650,15 +666,7 @@ fn contact_rows<V: ContactSpace>(
         let v_c =
             V::from_space(p.velocity[j]) - V::from_space(p.velocity[i]) - V::spin_cross(spin, nrm);
         let mut spring = V::from_space(h.tangential_force);
-        let res = hertz_mindlin_force(
-            &inp.constants[k],
-            ratio,
-            rsum - dist,
-            nrm,
-            v_c,
-            inp.dt,
-            &mut spring,
-        );
+        let res = hertz_mindlin_force(k, ratio, rsum - dist, nrm, v_c, inp.dt, &mut spring);
         h.tangential_force = spring.to_space();
         out.tally.touch(
             h,
@@ -667,13 +675,13 @@ fn contact_rows<V: ContactSpace>(
             Partner::Particle(j as u32),
             inp.record_gains,
         );
-        res.force.add_to_space(&mut out.force[i - out.base]);
-        V::spin_add_to_space(res.arm * ri, &mut out.torque[i - out.base]);
+        res.force.add_to_space(&mut force[i - out.base]);
+        V::spin_add_to_space(res.arm * ri, &mut torque[i - out.base]);
         if j < chunk_end {
-            (-res.force).add_to_space(&mut out.force[j - out.base]);
-            V::spin_add_to_space(res.arm * rj, &mut out.torque[j - out.base]);
+            (-res.force).add_to_space(&mut force[j - out.base]);
+            V::spin_add_to_space(res.arm * rj, &mut torque[j - out.base]);
         } else {
-            out.pair_force[slot] = PairForce {
+            *pair_force = PairForce {
                 force: res.force.to_space(),
                 arm: V::spin_to_space(res.arm),
             };
@@ -698,8 +706,8 @@ fn contact_rows<V: ContactSpace>(
         h.tangential_force = spring.to_space();
         out.tally
             .touch(h, res.area, i, Partner::Wall(w as u16), inp.record_gains);
-        res.force.add_to_space(&mut out.force[i - out.base]);
-        V::spin_add_to_space(res.arm * ri, &mut out.torque[i - out.base]);
+        res.force.add_to_space(&mut force[i - out.base]);
+        V::spin_add_to_space(res.arm * ri, &mut torque[i - out.base]);
     }
 }
 
@@ -760,7 +768,6 @@ fn contact_forces<V: ContactSpace>(
         .map(
             |(((((history, pair_force), force), torque), wall_history), (rows, nb))| {
                 let mut out = RowOutputs {
-                    pair_base: inp.row_start[rows.start] as usize,
                     base: rows.start,
                     history,
                     pair_force,

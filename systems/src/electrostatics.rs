@@ -616,6 +616,10 @@ fn lane_sum<const L: usize>(l: &[f64; L]) -> f64 {
 /// self-pair has r^2 = 0 and is masked out.
 #[inline(always)]
 fn group_slots<const L: usize>(row: &[u32], k: usize, a: usize) -> [usize; L] {
+    // A whole group (all but the row's last) with one bounds check, not one per lane.
+    if let Some(whole) = row.get(k..k + L) {
+        return std::array::from_fn(|l| whole[l] as usize);
+    }
     let mut g = [a; L];
     for (l, slot) in g.iter_mut().enumerate() {
         if let Some(&b) = row.get(k + l) {

@@ -192,8 +192,9 @@ impl ContactModel {
     }
 }
 
-/// The force-law constants of every listed pair, in list order: derived state, recomputed at
-/// each neighbour-list build (R* and m* of the pair, coefficients of its species pair).
+/// The force-law constants and the first member of every listed pair, in list order: derived
+/// state, recomputed at each neighbour-list build (R* and m* of the pair, coefficients of its
+/// species pair).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct PairConstants {
     constants: Vec<ContactConstants>,

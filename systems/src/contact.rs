@@ -207,18 +207,18 @@ pub struct PairConstants {
 impl PairConstants {
     fn update(&mut self, model: &ContactModel, list: &NeighbourList, p: &Particles) {
         let ns = model.species_count;
-        self.constants = row_pairs(&list.row_start)
+        (self.constants, self.first) = row_pairs(&list.row_start)
             .map(|(i, k)| {
                 let j = list.partner[k] as usize;
                 let (ri, rj, mi, mj) = (p.radius[i], p.radius[j], p.mass[i], p.mass[j]);
-                ContactConstants::new(
+                let constants = ContactConstants::new(
                     &model.pair[p.species[i] as usize * ns + p.species[j] as usize],
                     ri * rj / (ri + rj),
                     mi * mj / (mi + mj),
-                )
+                );
+                (constants, i as u32)
             })
-            .collect();
-        self.first = row_pairs(&list.row_start).map(|(i, _)| i as u32).collect();
+            .unzip();
         self.build = list.builds;
     }
 }

@@ -159,21 +159,15 @@ impl NeighbourList {
             partner.extend(partners);
             history.extend(histories);
         }
-        self.set_rows(p, row_start, partner, history);
+        self.set_rows(row_start, partner, history);
         self.reference_position.clone_from(&p.position);
         self.builds += 1;
     }
 
     /// Installs the rows (`row_start`, `partner` sorted within each row, `history`) and derives
     /// the transpose and the zeroed pair forces.
-    fn set_rows(
-        &mut self,
-        p: &Particles,
-        row_start: Vec<u32>,
-        partner: Vec<u32>,
-        history: Vec<PairHistory>,
-    ) {
-        let n = p.len();
+    fn set_rows(&mut self, row_start: Vec<u32>, partner: Vec<u32>, history: Vec<PairHistory>) {
+        let n = row_start.len() - 1;
         let cross: Vec<(usize, usize)> = row_pairs(&row_start)
             .filter(|&(i, k)| i / CHUNK != partner[k] as usize / CHUNK)
             .map(|(_, k)| (k, partner[k] as usize))
@@ -234,7 +228,7 @@ impl NeighbourList {
         }
         let partner = pairs.iter().map(|&(_, b, _)| b).collect();
         let history = pairs.into_iter().map(|(_, _, h)| h).collect();
-        self.set_rows(p, row_start, partner, history);
+        self.set_rows(row_start, partner, history);
         perm.gather(&mut self.reference_position);
     }
 

@@ -120,7 +120,8 @@ impl SystemPlugin for HertzMindlinParams {
             doc: "eta_t / eta_n (only with a restitution)",
         },
     ];
-    const REQUIRES: &'static [&'static str] = &["neighbour_grid"];
+    /// The integration pass completes the contact forces (pass 2, see `contact::add_cross_chunk_forces`).
+    const REQUIRES: &'static [&'static str] = &["neighbour_grid", "integration"];
     fn validate(&self) -> Result<(), String> {
         if let Some(e) = self.restitution
             && !(e > 0.0 && e <= 1.0)

@@ -6,8 +6,9 @@
 //! run between [`sync_particle_components`] and [`apply_component_forces`], which copies their
 //! force and torque back into the arrays.
 
+use crate::contact::complete_contact_forces;
 use crate::neighbour::NeighbourList;
-use crate::state::{Particles, Walls};
+use crate::state::{Column, Dimension, Particles, Walls};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -125,8 +126,21 @@ type ParticleComponents<'a> = (
     (&'a mut Charge, &'a mut WorkFunction, &'a mut SpeciesId),
 );
 
-/// Writes the dense particle arrays into the particle components.
+/// Writes the dense particle arrays into the particle components, with the step's contact
+/// forces completed first if the contact pass left some pending (so that a component system
+/// sees every force added so far).
 pub fn sync_particle_components(world: &mut World) {
+    let planar = world
+        .get_resource::<Column>()
+        .is_some_and(|c| matches!(c.dimension, Dimension::Quasi2d { .. }));
+    if world
+        .get_resource::<NeighbourList>()
+        .is_some_and(|l| l.cross_chunk_pending)
+    {
+        world.resource_scope(|world, mut list: Mut<NeighbourList>| {
+            complete_contact_forces(&mut list, &mut world.resource_mut::<Particles>(), planar)
+        });
+    }
     world.resource_scope(|world, p: Mut<Particles>| {
         let mut query = world.query::<ParticleComponents>();
         for (idx, (mut x, mut v, mut w), (mut f, mut t, mut b), (mut q, mut phi, mut s)) in

@@ -519,7 +519,9 @@ impl ChunkTally {
 
 /// System: particle-particle and particle-wall contact forces, added to the particle forces and
 /// torques, with contact counters and (when asked for) contact events. A quasi-2D bed runs the
-/// plane kernel, a 3D bed the space kernel.
+/// plane kernel, a 3D bed the space kernel. The forces of the pairs that cross a chunk boundary
+/// reach their second particle in the integration pass ([`add_cross_chunk_forces`]), or at once
+/// through [`complete_contact_forces`].
 #[allow(clippy::too_many_arguments)]
 pub fn hertz_mindlin(
     model: Res<ContactModel>,
@@ -712,7 +714,7 @@ fn contact_rows<V: ContactSpace>(
     }
 }
 
-/// The two passes of [`hertz_mindlin`] in the space `V`.
+/// Pass 1 of [`hertz_mindlin`] over all chunks, in the space `V`.
 fn contact_forces<V: ContactSpace>(
     (model, dt, walls, list, wall_history, p, events, stats, constants): ContactArgs,
 ) {
@@ -783,31 +785,9 @@ fn contact_forces<V: ContactSpace>(
         )
         .collect();
 
-    // Pass 2: per particle j, the forces of the pairs from other chunks in which it is the
-    // second member, in list order (the same order on any thread count).
-    let (column_start, column_pair, pair_force) =
-        (&list.column_start, &list.column_pair, &list.pair_force);
-    force
-        .par_chunks_mut(CHUNK)
-        .zip(torque.par_chunks_mut(CHUNK))
-        .enumerate()
-        .for_each(|(c, (force, torque))| {
-            for (k, (f_j, t_j)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
-                let j = c * CHUNK + k;
-                let column = column_start[j] as usize..column_start[j + 1] as usize;
-                if column.is_empty() {
-                    continue;
-                }
-                let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
-                for &slot in &column_pair[column] {
-                    let pf = &pair_force[slot as usize];
-                    f += V::from_space(pf.force);
-                    arm += V::spin_from_space(pf.arm);
-                }
-                (-f).add_to_space(f_j);
-                V::spin_add_to_space(arm * inp.p.radius[j], t_j);
-            }
-        });
+    // Pass 2, the forces of the pairs whose second member is in a later chunk, is done by the
+    // integration pass chunk by chunk (`add_cross_chunk_forces`), saving a parallel loop.
+    list.cross_chunk_pending = true;
 
     stats.particle_contacts = 0;
     stats.wall_contacts = 0;
@@ -819,4 +799,72 @@ fn contact_forces<V: ContactSpace>(
         events.ended.extend(t.ended);
         events.area_gains.extend(t.gains);
     }
+}
+
+/// Pass 2 of [`hertz_mindlin`] for the particles `start..start + force.len()` (one chunk of the
+/// parallel loops): adds to each particle j the forces of the pairs from earlier chunks in which
+/// it is the second member (stored by pass 1 in [`NeighbourList::pair_force`]), -F and
+/// R_j n x F, in list order (the same order on any thread count). The integration pass calls it
+/// on the chunk it is about to advance, so that this pass needs no parallel loop of its own;
+/// does nothing unless a contact pass left such forces pending.
+pub fn add_cross_chunk_forces(
+    list: &NeighbourList,
+    radius: &[f64],
+    planar: bool,
+    start: usize,
+    force: &mut [DVec3],
+    torque: &mut [DVec3],
+) {
+    if !list.cross_chunk_pending {
+        return;
+    }
+    if planar {
+        cross_chunk_forces::<DVec2>(list, radius, start, force, torque);
+    } else {
+        cross_chunk_forces::<DVec3>(list, radius, start, force, torque);
+    }
+}
+
+/// [`add_cross_chunk_forces`] in the space `V`.
+fn cross_chunk_forces<V: ContactSpace>(
+    list: &NeighbourList,
+    radius: &[f64],
+    start: usize,
+    force: &mut [DVec3],
+    torque: &mut [DVec3],
+) {
+    let (column_start, column_pair, pair_force) =
+        (&list.column_start, &list.column_pair, &list.pair_force);
+    for (k, (f_j, t_j)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
+        let j = start + k;
+        let column = column_start[j] as usize..column_start[j + 1] as usize;
+        if column.is_empty() {
+            continue;
+        }
+        let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
+        for &slot in &column_pair[column] {
+            let pf = &pair_force[slot as usize];
+            f += V::from_space(pf.force);
+            arm += V::spin_from_space(pf.arm);
+        }
+        (-f).add_to_space(f_j);
+        V::spin_add_to_space(arm * radius[j], t_j);
+    }
+}
+
+/// Completes the contact forces of the step at once (the pending pass 2 over all chunks), for
+/// code that reads the forces before the integration pass (the ECS component mirror).
+pub fn complete_contact_forces(list: &mut NeighbourList, p: &mut Particles, planar: bool) {
+    if !list.cross_chunk_pending {
+        return;
+    }
+    let (force, torque) = (&mut p.force, &mut p.torque);
+    force
+        .par_chunks_mut(CHUNK)
+        .zip(torque.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(c, (force, torque))| {
+            add_cross_chunk_forces(list, &p.radius, planar, c * CHUNK, force, torque)
+        });
+    list.cross_chunk_pending = false;
 }

@@ -5,25 +5,43 @@
 //!
 //! with the quasi-2D constraint (v_z = 0, only omega_z) and the force/torque reset for the next
 //! step. Gravity is the body acceleration g of the `gravity` system (no per-step pass of its own).
+//!
+//! The pass also does, chunk by chunk, the per-particle work of two other steps, so that a step
+//! needs no parallel loop for them (on 2 threads each such loop cost about 2.5 us, as much as
+//! its work): before advancing a chunk it adds the contact forces still pending for its
+//! particles (pass 2 of `hertz_mindlin`, [`add_cross_chunk_forces`]), and after, it finds their
+//! largest displacement since the last neighbour-list build, which the next step's
+//! `neighbour_grid` uses for its rebuild check ([`NeighbourList::moved`]).
 
+use crate::contact::add_cross_chunk_forces;
+use crate::neighbour::NeighbourList;
 use crate::parallel::CHUNK;
 use crate::state::{Clock, Column, Dimension, Gravity, Particles};
 use bevy_ecs::prelude::*;
+use bevy_ecs::system::SystemChangeTick;
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// System: advances velocities and positions by one step and resets forces and torques.
+/// System: completes the contact forces, advances velocities and positions by one step, resets
+/// forces and torques, and records the largest displacement since the last list build.
 pub fn leapfrog(
     clock: Res<Clock>,
     column: Res<Column>,
     gravity: Option<Res<Gravity>>,
     mut particles: ResMut<Particles>,
+    mut list: Option<ResMut<NeighbourList>>,
+    ticks: SystemChangeTick,
 ) {
     let dt = clock.dt;
     let g = gravity.map_or(DVec3::ZERO, |g| g.0);
     let planar = matches!(column.dimension, Dimension::Quasi2d { .. });
     let p = &mut *particles;
-    p.position
+    let n = p.len();
+    let list_ref = list.as_deref();
+    let built = list_ref.filter(|l| l.reference_position.len() == n);
+    let radius = &p.radius;
+    let largest = p
+        .position
         .par_chunks_mut(CHUNK)
         .zip(p.velocity.par_chunks_mut(CHUNK))
         .zip(p.angular_velocity.par_chunks_mut(CHUNK))
@@ -31,7 +49,11 @@ pub fn leapfrog(
         .zip(p.torque.par_chunks_mut(CHUNK))
         .zip(p.inv_mass.par_chunks(CHUNK))
         .zip(p.inv_inertia.par_chunks(CHUNK))
-        .for_each(|((((((x, v), w), f), t), inv_m), inv_i)| {
+        .enumerate()
+        .map(|(c, ((((((x, v), w), f), t), inv_m), inv_i))| {
+            if let Some(l) = list_ref {
+                add_cross_chunk_forces(l, radius, planar, c * CHUNK, f, t);
+            }
             let masses = inv_m.iter().zip(inv_i);
             for ((((x, v), w), (f, t)), (inv_m, inv_i)) in x
                 .iter_mut()
@@ -53,5 +75,14 @@ pub fn leapfrog(
                 *f = DVec3::ZERO;
                 *t = DVec3::ZERO;
             }
-        });
+            built.map_or(0.0, |l| l.largest_displacement_squared(c * CHUNK, x))
+        })
+        .reduce(|| 0.0, f64::max);
+    if let Some(l) = list.as_deref_mut() {
+        l.cross_chunk_pending = false;
+        if l.reference_position.len() == n {
+            // The tick this run leaves on the particles (it changed them above).
+            l.moved = Some((largest, ticks.this_run()));
+        }
+    }
 }

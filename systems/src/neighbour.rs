@@ -9,14 +9,20 @@
 //! once, the others leave it in their slot. The transpose (`column_start`, `column_pair`) lists,
 //! for every particle j, those cross-chunk pairs in which it is the second member, so that their
 //! forces are gathered per particle in a fixed order without atomics (bit-identical on any
-//! thread count).
+//! thread count); the integration pass does that gather for each chunk it advances.
+//!
+//! The rebuild check compares each position with its position at the last build; the
+//! integration pass finds that largest displacement as it moves the particles
+//! ([`NeighbourList::moved`]), so the check costs no pass of its own unless something else moved
+//! the particles since.
 //!
 //! With `sort_every` set, a build also renumbers the particles in cell order first (as LAMMPS's
 //! `atom_modify sort`), so that neighbours sit close in memory: see [`crate::renumber`].
 
-use crate::parallel::{CHUNK, map_chunks, max_chunks};
+use crate::parallel::{CHUNK, map_chunks};
 use crate::renumber::{Permutation, renumber_world};
 use crate::state::{Clock, Particles};
+use bevy_ecs::change_detection::Tick;
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -54,6 +60,16 @@ pub struct NeighbourList {
     pub reference_position: Vec<DVec3>,
     /// Number of builds so far.
     pub builds: u64,
+    /// Set by the contact pass, cleared by the integration pass: `pair_force` holds forces of
+    /// the step not yet added to their second particle (`contact::add_cross_chunk_forces`).
+    #[serde(skip)]
+    pub cross_chunk_pending: bool,
+    /// The largest |x - x_ref|^2 \[m^2\] since the last build, found by the integration pass as
+    /// it moved the particles, with the change tick of [`Particles`] it left: valid while the
+    /// particles carry that tick (nothing else changed them since), so that the rebuild check
+    /// needs no pass of its own.
+    #[serde(skip)]
+    pub moved: Option<(f64, Tick)>,
 }
 
 /// Renumbering in cell order (`neighbour_grid` parameter `sort_every`; the resource is present
@@ -91,15 +107,30 @@ impl NeighbourList {
         2.0 * p.radius.iter().cloned().fold(0.0, f64::max) + self.skin
     }
 
-    /// True when the list is empty or some particle moved more than skin/2 since the last build.
-    pub fn needs_rebuild(&self, p: &Particles) -> bool {
+    /// True when the list is empty or some particle moved more than skin/2 since the last build
+    /// (`changed`: the change tick of the particles, for [`NeighbourList::moved`]).
+    pub fn needs_rebuild(&self, p: &Particles, changed: Tick) -> bool {
         if self.reference_position.len() != p.len() {
             return true;
         }
+        let largest = match self.moved {
+            Some((d2, tick)) if tick == changed => d2,
+            _ => map_chunks(p.len(), |r| {
+                self.largest_displacement_squared(r.start, &p.position[r])
+            })
+            .into_iter()
+            .fold(0.0, f64::max),
+        };
         let half_skin = 0.5 * self.skin;
-        max_chunks(p.len(), |i| {
-            (p.position[i] - self.reference_position[i]).length_squared()
-        }) > half_skin * half_skin
+        largest > half_skin * half_skin
+    }
+
+    /// The largest |x_i - x_ref,i|^2 \[m^2\] of the particles `start..start + x.len()` at the
+    /// positions `x` (0 for none); the list must have been built for these particles.
+    pub fn largest_displacement_squared(&self, start: usize, x: &[DVec3]) -> f64 {
+        x.iter()
+            .zip(&self.reference_position[start..])
+            .fold(0.0, |m, (x, r)| m.max((*x - *r).length_squared()))
     }
 
     /// Rebuilds the list on a cell grid of cell size 2 R_max + skin, keeping the history of the
@@ -159,8 +190,13 @@ impl NeighbourList {
             partner.extend(partners);
             history.extend(histories);
         }
+        debug_assert!(
+            !self.cross_chunk_pending,
+            "list rebuilt with contact forces pending"
+        );
         self.set_rows(row_start, partner, history);
         self.reference_position.clone_from(&p.position);
+        self.moved = None;
         self.builds += 1;
     }
 
@@ -360,8 +396,9 @@ impl CellGrid {
 pub fn neighbour_grid(world: &mut World) {
     let step = world.resource::<Clock>().step;
     let list = world.resource::<NeighbourList>();
-    let p = world.resource::<Particles>();
-    let rebuild = list.needs_rebuild(p);
+    let p = world.resource_ref::<Particles>();
+    let rebuild = list.needs_rebuild(&p, p.last_changed());
+    let p = p.into_inner();
     if let Some(order) = world.get_resource::<CellOrder>()
         && order.due(step, rebuild)
     {

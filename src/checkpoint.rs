@@ -13,8 +13,9 @@ use std::path::Path;
 
 const MAGIC: &str = "TRIBOFLOW-CHECKPOINT";
 /// Bumped whenever the layout of a persisted resource changes (2: the neighbour list no longer
-/// stores reduced radii and masses).
-pub const CHECKPOINT_FORMAT: u32 = 2;
+/// stores reduced radii and masses; 3: its cross-chunk transpose lists only the particles that
+/// have such pairs).
+pub const CHECKPOINT_FORMAT: u32 = 3;
 
 #[derive(Serialize, Deserialize)]
 pub struct Checkpoint {

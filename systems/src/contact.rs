@@ -833,22 +833,19 @@ fn cross_chunk_forces<V: ContactSpace>(
     force: &mut [DVec3],
     torque: &mut [DVec3],
 ) {
-    let (column_start, column_pair, pair_force) =
-        (&list.column_start, &list.column_pair, &list.pair_force);
-    for (k, (f_j, t_j)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
-        let j = start + k;
-        let column = column_start[j] as usize..column_start[j + 1] as usize;
-        if column.is_empty() {
-            continue;
-        }
+    let (particle, column_start) = (&list.column_particle, &list.column_start);
+    let first = particle.partition_point(|&j| (j as usize) < start);
+    let last = particle.partition_point(|&j| (j as usize) < start + force.len());
+    for e in first..last {
+        let j = particle[e] as usize;
         let (mut f, mut arm) = (V::ZERO, V::SPIN_ZERO);
-        for &slot in &column_pair[column] {
-            let pf = &pair_force[slot as usize];
+        for &slot in &list.column_pair[column_start[e] as usize..column_start[e + 1] as usize] {
+            let pf = &list.pair_force[slot as usize];
             f += V::from_space(pf.force);
             arm += V::spin_from_space(pf.arm);
         }
-        (-f).add_to_space(f_j);
-        V::spin_add_to_space(arm * radius[j], t_j);
+        (-f).add_to_space(&mut force[j - start]);
+        V::spin_add_to_space(arm * radius[j], &mut torque[j - start]);
     }
 }
 

@@ -54,6 +54,11 @@ pub struct NeighbourList {
     pub partner: Vec<u32>,
     pub history: Vec<PairHistory>,
     pub pair_force: Vec<PairForce>,
+    /// The transpose of the cross-chunk pairs: `column_particle[e]` (ascending) is the second
+    /// member of the pairs in the list slots `column_pair[column_start[e]..column_start[e + 1]]`
+    /// (in list order), whose first members lie in earlier chunks. Only the particles that have
+    /// such pairs are listed, so the pass over them skips the others.
+    pub column_particle: Vec<u32>,
     pub column_start: Vec<u32>,
     pub column_pair: Vec<u32>,
     /// Positions at the last build \[m\].
@@ -203,24 +208,23 @@ impl NeighbourList {
     /// Installs the rows (`row_start`, `partner` sorted within each row, `history`) and derives
     /// the transpose and the zeroed pair forces.
     fn set_rows(&mut self, row_start: Vec<u32>, partner: Vec<u32>, history: Vec<PairHistory>) {
-        let n = row_start.len() - 1;
-        let cross: Vec<(usize, usize)> = row_pairs(&row_start)
+        // (second member, slot) of every cross-chunk pair, sorted: by particle, then list order.
+        let mut cross: Vec<(u32, u32)> = row_pairs(&row_start)
             .filter(|&(i, k)| i / CHUNK != partner[k] as usize / CHUNK)
-            .map(|(_, k)| (k, partner[k] as usize))
+            .map(|(_, k)| (partner[k], k as u32))
             .collect();
-        self.column_start = vec![0; n + 1];
-        for &(_, j) in &cross {
-            self.column_start[j + 1] += 1;
+        cross.sort_unstable();
+        self.column_particle.clear();
+        self.column_start.clear();
+        self.column_pair.clear();
+        for (j, k) in cross {
+            if self.column_particle.last() != Some(&j) {
+                self.column_particle.push(j);
+                self.column_start.push(self.column_pair.len() as u32);
+            }
+            self.column_pair.push(k);
         }
-        for j in 0..n {
-            self.column_start[j + 1] += self.column_start[j];
-        }
-        let mut fill = self.column_start.clone();
-        self.column_pair = vec![0; cross.len()];
-        for &(k, j) in &cross {
-            self.column_pair[fill[j] as usize] = k as u32;
-            fill[j] += 1;
-        }
+        self.column_start.push(self.column_pair.len() as u32);
         self.pair_force = vec![PairForce::default(); partner.len()];
         self.row_start = row_start;
         self.partner = partner;

@@ -6,10 +6,11 @@
 //! the pair ([`PairHistory`]), carried over across rebuilds, and the pair force of the current step
 //! ([`PairForce`]). The contact pass works in fixed chunks of rows ([`crate::parallel::CHUNK`]);
 //! a pair whose second member j lies in the chunk of its first member adds its force to j at
-//! once, the others leave it in their slot. The transpose (`column_start`, `column_pair`) lists,
-//! for every particle j, those cross-chunk pairs in which it is the second member, so that their
-//! forces are gathered per particle in a fixed order without atomics (bit-identical on any
-//! thread count); the integration pass does that gather for each chunk it advances.
+//! once, the others leave it in their slot. The transpose (`column_particle`, `column_start`,
+//! `column_pair`) lists, for every particle j that has some, the cross-chunk pairs in which it is
+//! the second member, so that their forces are gathered per particle in a fixed order without
+//! atomics (bit-identical on any thread count); the integration pass does that gather for each
+//! chunk it advances.
 //!
 //! The rebuild check compares each position with its position at the last build; the
 //! integration pass finds that largest displacement as it moves the particles

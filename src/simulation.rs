@@ -234,9 +234,7 @@ impl Simulation {
                     .with_context(|| format!("reading particles from {}", path.display()))?
             }
         };
-        if matches!(dimension, Dimension::Quasi2d { .. })
-            && particles.position.iter().any(|x| x.z != 0.0)
-        {
+        if dimension.is_quasi2d() && particles.position.iter().any(|x| x.z != 0.0) {
             bail!("quasi-2D scenario: every particle centre must have z = 0");
         }
         let dt = match s.time_step {

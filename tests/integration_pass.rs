@@ -10,7 +10,7 @@ use triboflow::systems::DVec3;
 use triboflow::systems::StepSet;
 use triboflow::systems::contact::complete_contact_forces;
 use triboflow::systems::neighbour::NeighbourList;
-use triboflow::systems::state::{Column, Dimension, Particles};
+use triboflow::systems::state::{Column, Particles};
 
 /// A packed bed of 600 particles (more than two chunks of 256, so that many contact pairs cross
 /// a chunk boundary): a square lattice 0.1 % closer than touching, random velocities up to
@@ -57,8 +57,7 @@ fn bed() -> Simulation {
 /// Adds the pending cross-chunk contact forces right after the contact pass, as the component
 /// mirror does.
 fn complete_now(mut list: ResMut<NeighbourList>, mut p: ResMut<Particles>, column: Res<Column>) {
-    let planar = matches!(column.dimension, Dimension::Quasi2d { .. });
-    complete_contact_forces(&mut list, &mut p, planar);
+    complete_contact_forces(&mut list, &mut p, column.dimension.is_quasi2d());
 }
 
 /// Marks the particles changed after the integration, so that the next rebuild check cannot use

@@ -170,7 +170,7 @@ impl SystemPlugin for GasParams {
     fn install(&self, ctx: &mut Install) -> Result<()> {
         let column = *ctx.world.resource::<Column>();
         let dt = ctx.world.resource::<Clock>().dt;
-        let quasi2d = matches!(column.dimension, Dimension::Quasi2d { .. });
+        let quasi2d = column.dimension.is_quasi2d();
         let (nx, ny, nz) = self.cells;
         let grid = GasGrid::new(
             [nx, ny, nz],

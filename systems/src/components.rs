@@ -8,7 +8,7 @@
 
 use crate::contact::complete_contact_forces;
 use crate::neighbour::NeighbourList;
-use crate::state::{Column, Dimension, Particles, Walls};
+use crate::state::{Column, Particles, Walls};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -132,7 +132,7 @@ type ParticleComponents<'a> = (
 pub fn sync_particle_components(world: &mut World) {
     let planar = world
         .get_resource::<Column>()
-        .is_some_and(|c| matches!(c.dimension, Dimension::Quasi2d { .. }));
+        .is_some_and(|c| c.dimension.is_quasi2d());
     if world
         .get_resource::<NeighbourList>()
         .is_some_and(|l| l.cross_chunk_pending)

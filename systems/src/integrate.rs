@@ -16,7 +16,7 @@
 use crate::contact::add_cross_chunk_forces;
 use crate::neighbour::NeighbourList;
 use crate::parallel::CHUNK;
-use crate::state::{Clock, Column, Dimension, Gravity, Particles};
+use crate::state::{Clock, Column, Gravity, Particles};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::SystemChangeTick;
 use glam::DVec3;
@@ -34,7 +34,7 @@ pub fn leapfrog(
 ) {
     let dt = clock.dt;
     let g = gravity.map_or(DVec3::ZERO, |g| g.0);
-    let planar = matches!(column.dimension, Dimension::Quasi2d { .. });
+    let planar = column.dimension.is_quasi2d();
     let p = &mut *particles;
     let n = p.len();
     let list_ref = list.as_deref();
@@ -78,9 +78,10 @@ pub fn leapfrog(
             built.map_or(0.0, |l| l.largest_displacement_squared(c * CHUNK, x))
         })
         .reduce(|| 0.0, f64::max);
+    let measured = built.is_some();
     if let Some(l) = list.as_deref_mut() {
         l.cross_chunk_pending = false;
-        if l.reference_position.len() == n {
+        if measured {
             // The tick this run leaves on the particles (it changed them above).
             l.moved = Some((largest, ticks.this_run()));
         }

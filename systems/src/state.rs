@@ -61,6 +61,11 @@ pub enum Dimension {
 }
 
 impl Dimension {
+    /// True for a quasi-2D bed (centres in the plane z = 0, motion in x and y, spin about z).
+    pub fn is_quasi2d(self) -> bool {
+        matches!(self, Dimension::Quasi2d { .. })
+    }
+
     /// Number of translational degrees of freedom D_n (2 or 3), used by the granular temperature.
     pub fn degrees_of_freedom(self) -> usize {
         match self {

@@ -20,9 +20,13 @@
 //! r_c + skin, ascending. At an update the positions and charges are gathered into slot order
 //! (one 32-byte record per slot); the pair loop runs over fixed chunks of [`CHUNK`] rows
 //! (independent of the thread count). Each chunk adds the force on its own rows and on their
-//! partners into a private window of slots `[chunk start, window_end)`; the force on particle i
-//! is then the sum, in chunk order, of the windows that hold its slot (gather, pair loop and sum
-//! each run in parallel chunks). The force on row a from its own row is accumulated in L
+//! partners into a private window of slots `[chunk start, window_end)`; the force on slot s is
+//! then the sum, in chunk order, of the windows that hold it, done per chunk of slots as one
+//! contiguous run per window (in parallel), and the force on particle i that of its slot. (The
+//! earlier sum particle by particle jumped between windows with a branch per window: 18 us of a
+//! 241 us update on 1 thread, 7.5 us this way; test `bed_coulomb_only`, minimum over 3000
+//! updates. The gather and the final copy are serial loops: in parallel the gather took as
+//! long on 1 thread and longer on 2.) The force on row a from its own row is accumulated in L
 //! partial sums (pair k into lane k mod L) added in a fixed tree. Every sum therefore has a fixed
 //! order: results are bit-identical on any thread count, without atomics. Each pair's force is
 //! computed once and applied with opposite signs to the two particles, so Newton's third law
@@ -371,6 +375,8 @@ struct Scratch {
     record: Vec<Quad>,
     /// Per-chunk force windows.
     windows: Vec<Vec<Quad>>,
+    /// The force on each slot (the windows summed).
+    by_slot: Vec<Quad>,
     /// `slot[i]`: the slot of particle i (the inverse of [`CoulombList::order`]) ...
     slot: Vec<u32>,
     /// ... of the list build with this number (`CoulombList::builds`; 0: none yet).
@@ -415,16 +421,15 @@ fn coulomb_forces(
     out.resize(n, DVec3::ZERO);
     let order = &list.order;
     scratch.record.resize(n, Quad::default());
-    scratch
-        .record
-        .par_chunks_mut(CHUNK)
-        .zip(order.par_chunks(CHUNK))
-        .for_each(|(records, order)| {
-            for (r, &i) in records.iter_mut().zip(order) {
-                let (x, q) = (p.position[i as usize], p.charge[i as usize]);
-                *r = Quad([x.x, x.y, x.z, q]);
-            }
-        });
+    // Quasi-2D (all z equal, so every dz = 0 exactly): the vector kernels skip the z terms,
+    // which leaves every result bit-identical (fma(0, 0, t) = t; s * 0 adds +-0).
+    let z0 = order.first().map_or(0.0, |&i| p.position[i as usize].z);
+    let mut planar = true;
+    for (r, &i) in scratch.record.iter_mut().zip(order) {
+        let (x, q) = (p.position[i as usize], p.charge[i as usize]);
+        *r = Quad([x.x, x.y, x.z, q]);
+        planar &= x.z == z0;
+    }
     if scratch.slot_build != list.builds || scratch.slot.len() != n {
         scratch.slot = Permutation::new(order.clone()).old_to_new;
         scratch.slot_build = list.builds;
@@ -433,11 +438,6 @@ fn coulomb_forces(
     scratch.windows.resize(chunks, Vec::new());
     let rc2 = list.cutoff * list.cutoff;
     let record = &scratch.record;
-    // Quasi-2D (all z equal, so every dz = 0 exactly): the vector kernels skip the z terms,
-    // which leaves every result bit-identical (fma(0, 0, t) = t; s * 0 adds +-0).
-    let planar = record
-        .first()
-        .is_none_or(|r0| record.iter().all(|r| r.0[2] == r0.0[2]));
     scratch
         .windows
         .par_iter_mut()
@@ -452,30 +452,32 @@ fn coulomb_forces(
                 kernel.run(record, row, a, start, rc2, planar, window);
             }
         });
-    // The force on particle i: the windows that hold its slot s, summed in chunk order (from
-    // the first window that reaches s's chunk to s's own).
-    let (windows, window_end, slot) = (&scratch.windows, &list.window_end, &scratch.slot);
-    let first: Vec<usize> = (0..chunks)
-        .map(|d| {
-            (0..=d)
-                .find(|&c| window_end[c] as usize > d * CHUNK)
-                .unwrap_or(d)
-        })
-        .collect();
-    out.par_chunks_mut(CHUNK)
-        .zip(slot.par_chunks(CHUNK))
-        .for_each(|(out, slot)| {
-            for (f, &s) in out.iter_mut().zip(slot) {
-                let s = s as usize;
-                let d = s / CHUNK;
-                let mut sum = DVec3::ZERO;
-                for c in (first[d]..=d).filter(|&c| s < window_end[c] as usize) {
-                    let w = windows[c][s - c * CHUNK].0;
-                    sum += DVec3::new(w[0], w[1], w[2]);
+    // The force on slot s: the windows that hold it, summed in chunk order (from the first
+    // window that reaches s's chunk to s's own), each window's overlap with a chunk of slots
+    // added as one contiguous run.
+    let (windows, window_end) = (&scratch.windows, &list.window_end);
+    scratch.by_slot.resize(n, Quad::default());
+    scratch
+        .by_slot
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(d, sum)| {
+            let start = d * CHUNK;
+            sum.fill(Quad::default());
+            for c in (0..=d).filter(|&c| window_end[c] as usize > start) {
+                let w = &windows[c][start - c * CHUNK..];
+                for (s, w) in sum.iter_mut().zip(w) {
+                    for k in 0..4 {
+                        s.0[k] += w.0[k];
+                    }
                 }
-                *f = sum;
             }
         });
+    let by_slot = &scratch.by_slot;
+    for (f, &s) in out.iter_mut().zip(&scratch.slot) {
+        let w = by_slot[s as usize].0;
+        *f = DVec3::new(w[0], w[1], w[2]);
+    }
 }
 
 /// The pair kernel of one row. The vector kernels do the same IEEE operations in the same order

@@ -14,8 +14,9 @@ use std::path::Path;
 const MAGIC: &str = "TRIBOFLOW-CHECKPOINT";
 /// Bumped whenever the layout of a persisted resource changes (2: the neighbour list no longer
 /// stores reduced radii and masses; 3: its cross-chunk transpose lists only the particles that
-/// have such pairs).
-pub const CHECKPOINT_FORMAT: u32 = 3;
+/// have such pairs; 4: the Coulomb list has cost-balanced row chunks and its reference positions
+/// in slot order).
+pub const CHECKPOINT_FORMAT: u32 = 4;
 
 #[derive(Serialize, Deserialize)]
 pub struct Checkpoint {

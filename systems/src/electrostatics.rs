@@ -17,9 +17,11 @@
 //! the largest displacement since the last build exceeds half the skin. At a build the
 //! particles are ordered by cell ("slots", `order[slot] = particle index`) so that the partners
 //! of a slot lie close to it in memory; each row lists the partner slots b > a within
-//! r_c + skin, ascending. At an update the positions and charges are gathered into slot order
-//! (one 32-byte record per slot); the pair loop runs over fixed chunks of [`CHUNK`] rows
-//! (independent of the thread count). Each chunk adds the force on its own rows and on their
+//! r_c + skin, ascending, and the rows are cut into `n / CHUNK` (rounded up) chunks of about
+//! equal cost, fixed by the list (independent of the thread count). At an update the positions
+//! and charges are gathered into slot order (one 32-byte record per slot), which also measures
+//! the displacements for the rebuild check; the pair loop runs over the chunks of rows, in
+//! parallel. Each chunk adds the force on its own rows and on their
 //! partners into a private window of slots `[chunk start, window_end)`; the force on slot s is
 //! then the sum, in chunk order, of the windows that hold it, done per chunk of slots as one
 //! contiguous run per window (in parallel), and the force on particle i that of its slot. (The
@@ -45,6 +47,7 @@
 //! every record has the same z.
 
 use crate::EPSILON_0;
+use crate::parallel::split_at_bounds;
 use crate::renumber::Permutation;
 use crate::state::{Clock, Particles, Walls};
 use bevy_ecs::prelude::*;
@@ -167,9 +170,12 @@ pub struct CoulombList {
     /// Row a holds `partner[row_start[a]..row_start[a+1]]` (slots b > a, ascending).
     pub row_start: Vec<u32>,
     pub partner: Vec<u32>,
+    /// The chunks of rows of the pair loop: chunk c is rows `chunk_start[c]..chunk_start[c+1]`,
+    /// `n.div_ceil(CHUNK)` chunks of about equal cost (see [`ROW_COST`]).
+    pub chunk_start: Vec<u32>,
     /// Per chunk of rows: one past the largest slot its pairs touch.
     pub window_end: Vec<u32>,
-    /// Positions at the last build, by particle index \[m\].
+    /// Positions at the last build, in slot order \[m\].
     pub reference_position: Vec<DVec3>,
     /// Number of builds so far.
     pub builds: u64,
@@ -189,15 +195,11 @@ impl CoulombList {
         self.partner.len()
     }
 
-    /// True when the list is empty or some particle moved more than skin/2 since the last build.
-    pub fn needs_rebuild(&self, p: &Particles) -> bool {
-        if self.reference_position.len() != p.len() || self.order.len() != p.len() {
-            return true;
-        }
+    /// True when the list was built for these particles (same count) and no particle moved
+    /// more than skin/2 since, given the largest squared displacement \[m^2\].
+    fn still_valid(&self, p: &Particles, largest_displacement_squared: f64) -> bool {
         let half_skin = 0.5 * self.skin;
-        crate::parallel::max_chunks(p.len(), |i| {
-            (p.position[i] - self.reference_position[i]).length_squared()
-        }) > half_skin * half_skin
+        self.order.len() == p.len() && largest_displacement_squared <= half_skin * half_skin
     }
 
     /// Rebuilds the list at the current positions.
@@ -238,9 +240,11 @@ impl CoulombList {
             }
             partner.extend(partners);
         }
-        self.window_end = (0..n.div_ceil(CHUNK))
+        let chunk_start = balanced_chunks(&row_start, n.div_ceil(CHUNK));
+        self.window_end = chunk_start
+            .windows(2)
             .map(|c| {
-                let rows = c * CHUNK..((c + 1) * CHUNK).min(n);
+                let rows = c[0] as usize..c[1] as usize;
                 let reach_end = partner
                     [row_start[rows.start] as usize..row_start[rows.end] as usize]
                     .iter()
@@ -249,12 +253,39 @@ impl CoulombList {
                 reach_end.max(rows.end as u32)
             })
             .collect();
+        self.chunk_start = chunk_start;
+        self.reference_position = pos;
         self.order = grid.order;
         self.row_start = row_start;
         self.partner = partner;
-        self.reference_position.clone_from(&p.position);
         self.builds += 1;
     }
+}
+
+/// Cost of a row of the pair loop beyond its pairs, in pairs (set-up, the last partial group,
+/// the lane sums): 7.6 from the minimum chunk times of `bed_coulomb_only` on 1 thread (22.6 us
+/// for 256 rows with 11008 pairs, 11.4 us for 196 rows with 5043).
+pub const ROW_COST: u64 = 8;
+
+/// `chunks` consecutive chunks of the rows of `row_start` (chunk starts, then the row count)
+/// whose costs, pairs + [`ROW_COST`] per row, are as equal as row boundaries allow: on the
+/// reference bed the last of 256-row chunks had half the pairs of the others, so on 2 threads
+/// one thread waited for the other.
+fn balanced_chunks(row_start: &[u32], chunks: usize) -> Vec<u32> {
+    let rows = row_start.len() - 1;
+    let cost = |a: usize| row_start[a] as u64 + ROW_COST * a as u64;
+    let total = cost(rows);
+    let mut start = Vec::with_capacity(chunks + 1);
+    let mut a = 0;
+    for k in 0..chunks as u64 {
+        let target = total * k / chunks as u64;
+        while cost(a) < target {
+            a += 1;
+        }
+        start.push(a as u32);
+    }
+    start.push(rows as u32);
+    start
 }
 
 /// A cell grid whose cells are contiguous runs of slots (particles sorted by cell).
@@ -392,16 +423,22 @@ impl CoulombState {
         }
     }
 
-    /// Recomputes [`CoulombState::force`] at the current positions and charges (rebuilding the
-    /// list if needed).
+    /// Recomputes [`CoulombState::force`] at the current positions and charges, rebuilding the
+    /// list first when it is empty or some particle moved more than skin/2 since its build
+    /// (found by the gather of the positions, which then runs again on the new list).
     pub fn update(&mut self, p: &Particles) {
-        if self.list.needs_rebuild(p) {
+        let mut gathered = self.scratch.gather(&self.list, p);
+        if !self
+            .list
+            .still_valid(p, gathered.largest_displacement_squared)
+        {
             self.list.rebuild(p);
+            gathered = self.scratch.gather(&self.list, p);
         }
-        coulomb_forces(
+        pair_forces(
             &self.list,
-            p,
             RowKernel::detect(),
+            gathered.planar,
             &mut self.scratch,
             &mut self.force,
         );
@@ -409,32 +446,65 @@ impl CoulombState {
     }
 }
 
-/// Coulomb forces of all listed pairs within r_c into `out` (by particle index).
-fn coulomb_forces(
+/// What [`Scratch::gather`] found.
+struct Gathered {
+    /// All records have the same z (quasi-2D: every dz = 0 exactly, so the vector kernels skip
+    /// the z terms, which leaves every result bit-identical: fma(0, 0, t) = t, s * 0 adds +-0).
+    planar: bool,
+    /// Largest squared displacement since the list build \[m^2\] (infinite when the list does
+    /// not match the particles).
+    largest_displacement_squared: f64,
+}
+
+impl Scratch {
+    /// Gathers positions and charges into slot order (one serial pass: in parallel chunks it
+    /// took as long on 1 thread and longer on 2), measuring the displacements on the way.
+    fn gather(&mut self, list: &CoulombList, p: &Particles) -> Gathered {
+        let (n, order) = (p.len(), &list.order);
+        if order.len() != n || list.reference_position.len() != n {
+            return Gathered {
+                planar: false,
+                largest_displacement_squared: f64::INFINITY,
+            };
+        }
+        self.record.resize(n, Quad::default());
+        let z0 = order.first().map_or(0.0, |&i| p.position[i as usize].z);
+        let (mut planar, mut largest) = (true, 0.0f64);
+        let slots = self
+            .record
+            .iter_mut()
+            .zip(order)
+            .zip(&list.reference_position);
+        for ((r, &i), x0) in slots {
+            let (x, q) = (p.position[i as usize], p.charge[i as usize]);
+            *r = Quad([x.x, x.y, x.z, q]);
+            planar &= x.z == z0;
+            largest = largest.max((x - *x0).length_squared());
+        }
+        if self.slot_build != list.builds || self.slot.len() != n {
+            self.slot = Permutation::new(order.clone()).old_to_new;
+            self.slot_build = list.builds;
+        }
+        Gathered {
+            planar,
+            largest_displacement_squared: largest,
+        }
+    }
+}
+
+/// Coulomb forces of all listed pairs within r_c into `out` (by particle index), from the
+/// records of the last [`Scratch::gather`].
+fn pair_forces(
     list: &CoulombList,
-    p: &Particles,
     kernel: RowKernel,
+    planar: bool,
     scratch: &mut Scratch,
     out: &mut Vec<DVec3>,
 ) {
-    let n = p.len();
+    let n = list.order.len();
     out.resize(n, DVec3::ZERO);
-    let order = &list.order;
-    scratch.record.resize(n, Quad::default());
-    // Quasi-2D (all z equal, so every dz = 0 exactly): the vector kernels skip the z terms,
-    // which leaves every result bit-identical (fma(0, 0, t) = t; s * 0 adds +-0).
-    let z0 = order.first().map_or(0.0, |&i| p.position[i as usize].z);
-    let mut planar = true;
-    for (r, &i) in scratch.record.iter_mut().zip(order) {
-        let (x, q) = (p.position[i as usize], p.charge[i as usize]);
-        *r = Quad([x.x, x.y, x.z, q]);
-        planar &= x.z == z0;
-    }
-    if scratch.slot_build != list.builds || scratch.slot.len() != n {
-        scratch.slot = Permutation::new(order.clone()).old_to_new;
-        scratch.slot_build = list.builds;
-    }
-    let chunks = n.div_ceil(CHUNK);
+    let bounds = &list.chunk_start;
+    let chunks = bounds.len() - 1;
     scratch.windows.resize(chunks, Vec::new());
     let rc2 = list.cutoff * list.cutoff;
     let record = &scratch.record;
@@ -443,8 +513,7 @@ fn coulomb_forces(
         .par_iter_mut()
         .enumerate()
         .for_each(|(c, window)| {
-            let start = c * CHUNK;
-            let end = ((c + 1) * CHUNK).min(n);
+            let (start, end) = (bounds[c] as usize, bounds[c + 1] as usize);
             window.clear();
             window.resize(list.window_end[c] as usize - start, Quad::default());
             for a in start..end {
@@ -457,15 +526,15 @@ fn coulomb_forces(
     // added as one contiguous run.
     let (windows, window_end) = (&scratch.windows, &list.window_end);
     scratch.by_slot.resize(n, Quad::default());
-    scratch
-        .by_slot
-        .par_chunks_mut(CHUNK)
+    let slot_bounds: Vec<usize> = bounds.iter().map(|&b| b as usize).collect();
+    split_at_bounds(&mut scratch.by_slot, &slot_bounds)
+        .into_par_iter()
         .enumerate()
         .for_each(|(d, sum)| {
-            let start = d * CHUNK;
+            let start = slot_bounds[d];
             sum.fill(Quad::default());
             for c in (0..=d).filter(|&c| window_end[c] as usize > start) {
-                let w = &windows[c][start - c * CHUNK..];
+                let w = &windows[c][start - slot_bounds[c]..];
                 for (s, w) in sum.iter_mut().zip(w) {
                     for k in 0..4 {
                         s.0[k] += w.0[k];
@@ -1162,8 +1231,9 @@ mod tests {
             let mut list = CoulombList::new(rc, 0.05 * rc);
             list.rebuild(&p);
             let run = |kernel: RowKernel| {
-                let mut out = Vec::new();
-                coulomb_forces(&list, &p, kernel, &mut Scratch::default(), &mut out);
+                let (mut out, mut scratch) = (Vec::new(), Scratch::default());
+                let planar = scratch.gather(&list, &p).planar;
+                pair_forces(&list, kernel, planar, &mut scratch, &mut out);
                 out
             };
             #[cfg(target_arch = "x86_64")]
@@ -1251,6 +1321,33 @@ mod tests {
             "{}",
             state.list.builds
         );
+    }
+
+    /// The row chunks cover every row once, in order, and each costs (pairs + ROW_COST per row)
+    /// the even share of the total within one row's cost, the finest a row boundary allows.
+    #[test]
+    fn row_chunks_have_balanced_costs() {
+        for (p, rc) in [
+            (cloud(2500, 40, 1, 8), 500e-6),
+            (cloud(1000, 10, 10, 9), 330e-6),
+        ] {
+            let mut list = CoulombList::new(rc, 0.05 * rc);
+            list.rebuild(&p);
+            let (bounds, rows) = (&list.chunk_start, &list.row_start);
+            assert_eq!(bounds.len(), p.len().div_ceil(CHUNK) + 1);
+            assert_eq!((bounds[0], *bounds.last().unwrap() as usize), (0, p.len()));
+            assert!(bounds.windows(2).all(|b| b[0] <= b[1]));
+            let cost = |a: u32| rows[a as usize] as u64 + ROW_COST * a as u64;
+            let row_max = (0..p.len() as u32)
+                .map(|a| cost(a + 1) - cost(a))
+                .max()
+                .unwrap();
+            let share = cost(p.len() as u32) as f64 / (bounds.len() - 1) as f64;
+            for b in bounds.windows(2) {
+                let c = (cost(b[1]) - cost(b[0])) as f64;
+                assert!((c - share).abs() <= row_max as f64, "{c} vs {share}");
+            }
+        }
     }
 
     /// Image force equals q^2/(4 pi eps0 (2 s)^2) towards each conducting wall within the cut-off,

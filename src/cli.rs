@@ -144,7 +144,8 @@ pub fn main_with(registry: Arc<Registry>) -> ExitCode {
     }
 }
 
-/// Loads a scenario and applies `--set` overrides and `--until`.
+/// Loads a scenario, applies `--set` overrides and `--until`, and checks that its particle file
+/// exists (naming the run that writes it when it does not: [`crate::study::require_particle_file`]).
 pub fn load_scenario(
     file: &Path,
     set: &[String],
@@ -162,6 +163,7 @@ pub fn load_scenario(
         loaded.scenario.duration = t;
     }
     loaded.validate()?;
+    crate::study::require_particle_file(&loaded, registry, Path::new("runs"))?;
     Ok(loaded)
 }
 

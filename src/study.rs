@@ -63,6 +63,66 @@ fn run_dir(opts: &StudyOptions, s: &LoadedScenario) -> PathBuf {
     opts.runs.join(&s.scenario.name)
 }
 
+/// The scenarios of the parent of `dir` (where, besides `dir` itself, a missing particle file's
+/// maker is looked for); none if it has none or they do not load.
+fn scenarios_above(dir: &Path, registry: &Arc<Registry>) -> Vec<LoadedScenario> {
+    dir.parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .and_then(|p| scenarios_in(p, registry).ok())
+        .unwrap_or_default()
+}
+
+/// A scenario's particle file when it is missing: `Some(path)` for a `Csv` source whose file
+/// does not exist.
+fn missing_particle_file(case: &LoadedScenario) -> Option<PathBuf> {
+    match &case.scenario.particles {
+        ParticleSource::Csv { path, .. } => Some(case.resolve(path)).filter(|f| !f.exists()),
+        ParticleSource::Insert { .. } => None,
+    }
+}
+
+/// The scenario among `candidates` whose run directory under `runs` holds `file` (a run's
+/// `final_state.csv`).
+fn maker_of<'a>(
+    file: &Path,
+    candidates: &'a [LoadedScenario],
+    runs: &Path,
+) -> Option<&'a LoadedScenario> {
+    let needed = normalize(file.parent().unwrap_or(Path::new(".")));
+    candidates
+        .iter()
+        .find(|c| normalize(&runs.join(&c.scenario.name)) == needed)
+}
+
+/// For `run` and `check`: an error when the scenario's particle file does not exist, naming the
+/// scenario that writes it when one is found as `study` finds it (next to the scenario or one
+/// folder up, run directories under `runs`).
+pub fn require_particle_file(
+    case: &LoadedScenario,
+    registry: &Arc<Registry>,
+    runs: &Path,
+) -> Result<()> {
+    let Some(file) = missing_particle_file(case) else {
+        return Ok(());
+    };
+    let mut candidates = scenarios_in(&case.base_dir, registry).unwrap_or_default();
+    candidates.extend(scenarios_above(&case.base_dir, registry));
+    match maker_of(&file, &candidates, runs) {
+        Some(maker) => bail!(
+            "{}: its particle file {} does not exist yet; it is the final state of scenario `{}`: run `triboflow run {}` first (`triboflow study` runs it first by itself)",
+            case.file,
+            file.display(),
+            maker.scenario.name,
+            maker.file
+        ),
+        None => bail!(
+            "{}: its particle file {} does not exist",
+            case.file,
+            file.display()
+        ),
+    }
+}
+
 /// Runs one case to its end: new, resumed, or skipped when already finished.
 fn run_case(
     loaded: &LoadedScenario,
@@ -118,22 +178,18 @@ pub fn study(dir: &Path, registry: &Arc<Registry>, opts: &StudyOptions) -> Resul
         bail!("{}: no scenarios (*.ron)", dir.display());
     }
     let mut candidates = cases.clone();
-    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
-        candidates.extend(scenarios_in(parent, registry).unwrap_or_default());
-    }
+    candidates.extend(scenarios_above(dir, registry));
     // Prerequisites: the scenarios whose run directory holds a case's missing particle file.
     let mut prerequisites: Vec<LoadedScenario> = Vec::new();
     for case in &cases {
-        if let ParticleSource::Csv { path, .. } = &case.scenario.particles {
-            let file = case.resolve(path);
-            if file.exists() {
-                continue;
-            }
-            let needed = normalize(file.parent().unwrap_or(Path::new(".")));
-            let maker = candidates
-                .iter()
-                .find(|c| normalize(&run_dir(opts, c)) == needed)
-                .with_context(|| format!("{}: its particle file {} does not exist and no scenario of the study makes it", case.file, file.display()))?;
+        if let Some(file) = missing_particle_file(case) {
+            let maker = maker_of(&file, &candidates, &opts.runs).with_context(|| {
+                format!(
+                    "{}: its particle file {} does not exist and no scenario of the study makes it",
+                    case.file,
+                    file.display()
+                )
+            })?;
             if !prerequisites
                 .iter()
                 .any(|p| p.scenario.name == maker.scenario.name)

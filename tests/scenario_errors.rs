@@ -115,3 +115,57 @@ fn set_overrides_reach_nested_parameters_and_reject_unknown_paths() {
         other => panic!("{other:?}"),
     }
 }
+
+/// A particle file that does not exist is reported before the run, and when it is the
+/// `final_state.csv` of a run directory, with the scenario that writes it, found as `study`
+/// finds it (next to the scenario or one folder up): as for the pei2016 cases before the
+/// deposition ran.
+#[test]
+fn missing_run_output_names_the_scenario_that_writes_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = |name: &str, particles: &str| {
+        format!(
+            r#"Scenario(
+    version: 1,
+    name: "{name}",
+    dimension: Quasi2d,
+    column: (width: 4e-3, height: 32e-3, depth: 1e-4),
+    materials: [(name: "p", youngs_modulus: 8.9e9, poisson_ratio: 0.3, density: 1500)],
+    species: [(name: "a", material: "p", radius: 5e-5)],
+    walls: [(side: Bottom, material: "p")],
+    particles: {particles},
+    time_step: RayleighFraction(0.3),
+    duration: 1e-3,
+    systems: [(name: "neighbour_grid"), (name: "hertz_mindlin"), (name: "integration")],
+)"#
+        )
+    };
+    let insert = "Insert(count: 10, region: (min: (0, 0, 0), max: (4e-3, 4e-3, 0)))";
+    let deposit = tmp.path().join("dep.ron");
+    std::fs::write(&deposit, scenario("my_deposit", insert)).unwrap();
+    std::fs::create_dir(tmp.path().join("cases")).unwrap();
+    let registry = Registry::builtin();
+    let runs = tmp.path().join("runs");
+    let check = |csv: &str| {
+        let file = tmp.path().join("cases/case.ron");
+        std::fs::write(&file, scenario("case", &format!("Csv(path: \"{csv}\")"))).unwrap();
+        let loaded = Scenario::load(&file, &registry).unwrap();
+        triboflow::study::require_particle_file(&loaded, &registry, &runs)
+    };
+    let msg = check("../runs/my_deposit/final_state.csv")
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("does not exist yet"), "{msg}");
+    let writer = format!("`triboflow run {}`", deposit.display());
+    assert!(msg.contains(&writer), "`{writer}` not in `{msg}`");
+    let msg = check("../runs/other/final_state.csv")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.ends_with("other/final_state.csv does not exist"),
+        "{msg}"
+    );
+    let bed = tmp.path().join("cases/bed.csv");
+    std::fs::write(&bed, "id,x,y,z,radius\n1,1e-3,1e-3,0,5e-5\n").unwrap();
+    check("bed.csv").unwrap();
+}

@@ -195,11 +195,14 @@ impl CoulombList {
         self.partner.len()
     }
 
-    /// True when the list was built for these particles (same count) and no particle moved
-    /// more than skin/2 since, given the largest squared displacement \[m^2\].
+    /// True when the list was built (`chunk_start` is set at every build) for these particles
+    /// (same count) and no particle moved more than skin/2 since, given the largest squared
+    /// displacement \[m^2\].
     fn still_valid(&self, p: &Particles, largest_displacement_squared: f64) -> bool {
         let half_skin = 0.5 * self.skin;
-        self.order.len() == p.len() && largest_displacement_squared <= half_skin * half_skin
+        !self.chunk_start.is_empty()
+            && self.order.len() == p.len()
+            && largest_displacement_squared <= half_skin * half_skin
     }
 
     /// Rebuilds the list at the current positions.
@@ -1321,6 +1324,15 @@ mod tests {
             "{}",
             state.list.builds
         );
+    }
+
+    /// A bed without particles (a fresh list, which is never built otherwise) gives no forces.
+    #[test]
+    fn no_particles_give_no_forces() {
+        let mut state = CoulombState::new(500e-6, 25e-6, 1);
+        state.update(&Particles::default());
+        assert!(state.force.is_empty());
+        assert_eq!((state.list.builds, state.list.chunk_start.len()), (1, 1));
     }
 
     /// The row chunks cover every row once, in order, and each costs (pairs + ROW_COST per row)

@@ -58,9 +58,9 @@ fn scenarios_in(dir: &Path, registry: &Arc<Registry>) -> Result<Vec<LoadedScenar
         .collect()
 }
 
-/// The run directory of a scenario in this study.
-fn run_dir(opts: &StudyOptions, s: &LoadedScenario) -> PathBuf {
-    opts.runs.join(&s.scenario.name)
+/// The run directory of a scenario with run directories under `runs`.
+fn run_dir(runs: &Path, s: &LoadedScenario) -> PathBuf {
+    runs.join(&s.scenario.name)
 }
 
 /// The scenarios of the parent of `dir` (where, besides `dir` itself, a missing particle file's
@@ -91,7 +91,7 @@ fn maker_of<'a>(
     let needed = normalize(file.parent().unwrap_or(Path::new(".")));
     candidates
         .iter()
-        .find(|c| normalize(&runs.join(&c.scenario.name)) == needed)
+        .find(|c| normalize(&run_dir(runs, c)) == needed)
 }
 
 /// For `run` and `check`: an error when the scenario's particle file does not exist, naming the
@@ -131,7 +131,7 @@ fn run_case(
     registry: &Arc<Registry>,
     multi: &MultiProgress,
 ) -> Result<String> {
-    let dir = run_dir(opts, loaded);
+    let dir = run_dir(&opts.runs, loaded);
     let mut loaded = loaded.clone();
     if let Some(t) = opts.until {
         loaded.scenario.duration = t;
@@ -245,7 +245,7 @@ pub fn study(dir: &Path, registry: &Arc<Registry>, opts: &StudyOptions) -> Resul
     for r in results.into_inner().unwrap() {
         lines.push(r.map_err(anyhow::Error::msg)?);
     }
-    let dirs: Vec<PathBuf> = studied.iter().map(|c| run_dir(opts, c)).collect();
+    let dirs: Vec<PathBuf> = studied.iter().map(|c| run_dir(&opts.runs, c)).collect();
     crate::report::write_report(
         &dirs,
         &opts.report,

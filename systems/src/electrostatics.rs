@@ -26,9 +26,9 @@
 //! then the sum, in chunk order, of the windows that hold it, done per chunk of slots as one
 //! contiguous run per window (in parallel), and the force on particle i that of its slot. (The
 //! earlier sum particle by particle jumped between windows with a branch per window: 18 us of a
-//! 241 us update on 1 thread, 7.5 us this way; test `bed_coulomb_only`, minimum over 3000
-//! updates. The gather and the final copy are serial loops: in parallel the gather took as
-//! long on 1 thread and longer on 2.) The force on row a from its own row is accumulated in L
+//! 241 us update on 1 thread, 7-10 us this way; test `bed_coulomb_only`, minimum over 3000
+//! updates. The gather and the final copy are serial loops: in parallel chunks the gather took
+//! 4.4-5.0 us on 1 thread and 4.4-8.8 us on 2, serial 3.7-4.4 us.) The force on row a from its own row is accumulated in L
 //! partial sums (pair k into lane k mod L) added in a fixed tree. Every sum therefore has a fixed
 //! order: results are bit-identical on any thread count, without atomics. Each pair's force is
 //! computed once and applied with opposite signs to the two particles, so Newton's third law
@@ -460,8 +460,8 @@ struct Gathered {
 }
 
 impl Scratch {
-    /// Gathers positions and charges into slot order (one serial pass: in parallel chunks it
-    /// took as long on 1 thread and longer on 2), measuring the displacements on the way.
+    /// Gathers positions and charges into slot order (one serial pass, no slower than parallel
+    /// chunks: see the module docs), measuring the displacements on the way.
     fn gather(&mut self, list: &CoulombList, p: &Particles) -> Gathered {
         let (n, order) = (p.len(), &list.order);
         if order.len() != n || list.reference_position.len() != n {
@@ -1223,16 +1223,25 @@ mod tests {
         assert!(total.length() <= 1e-13 * scale, "{total:?} vs {scale}");
     }
 
+    /// A quasi-2D bed of 2500 particles with r_c = 500 um and a 3D cloud of 1000 with
+    /// r_c = 330 um, each with its Coulomb list built (skin 0.05 r_c).
+    fn built_lists() -> [(Particles, CoulombList); 2] {
+        [
+            (cloud(2500, 40, 1, 8), 500e-6),
+            (cloud(1000, 10, 10, 9), 330e-6),
+        ]
+        .map(|(p, rc)| {
+            let mut list = CoulombList::new(rc, 0.05 * rc);
+            list.rebuild(&p);
+            (p, list)
+        })
+    }
+
     /// Each vector kernel gives the bits of its portable twin (same IEEE operations in the same
     /// order).
     #[test]
     fn vector_and_portable_kernels_agree_bitwise() {
-        for (p, rc) in [
-            (cloud(2500, 40, 1, 8), 500e-6),
-            (cloud(1000, 10, 10, 9), 330e-6),
-        ] {
-            let mut list = CoulombList::new(rc, 0.05 * rc);
-            list.rebuild(&p);
+        for (p, list) in built_lists() {
             let run = |kernel: RowKernel| {
                 let (mut out, mut scratch) = (Vec::new(), Scratch::default());
                 let planar = scratch.gather(&list, &p).planar;
@@ -1339,12 +1348,7 @@ mod tests {
     /// the even share of the total within one row's cost, the finest a row boundary allows.
     #[test]
     fn row_chunks_have_balanced_costs() {
-        for (p, rc) in [
-            (cloud(2500, 40, 1, 8), 500e-6),
-            (cloud(1000, 10, 10, 9), 330e-6),
-        ] {
-            let mut list = CoulombList::new(rc, 0.05 * rc);
-            list.rebuild(&p);
+        for (p, list) in built_lists() {
             let (bounds, rows) = (&list.chunk_start, &list.row_start);
             assert_eq!(bounds.len(), p.len().div_ceil(CHUNK) + 1);
             assert_eq!((bounds[0], *bounds.last().unwrap() as usize), (0, p.len()));

@@ -3,6 +3,7 @@
 
 mod common;
 use common::*;
+use triboflow::systems::neighbour::NeighbourList;
 use triboflow::systems::state::{ContactStats, Particles};
 
 const R: f64 = 5e-5;
@@ -84,6 +85,33 @@ fn hertz_particle_pair_is_elastic_with_the_hertz_contact_time() {
         (t_c / expected - 1.0).abs() < 5e-3,
         "contact time {t_c:e} s, Hertz {expected:e} s"
     );
+}
+
+/// The contact kernel reads the particle arrays without bounds checks, relying on the pairs it
+/// was given being checked (i < j < n) at each list build: a list whose pair points past the
+/// particles must stop the run, not be read out of bounds.
+#[test]
+#[should_panic(expected = "out of order")]
+fn neighbour_list_pointing_past_the_particles_is_refused() {
+    let dir = temp_dir();
+    let rows = format!(
+        "{HEADER}{}{}",
+        row(1, [1e-3, 1e-3, 0.0], [0.0; 3]),
+        row(2, [1e-3 + 2.0 * R + 1e-6, 1e-3, 0.0], [0.0; 3])
+    );
+    let case = Case {
+        rows: &rows,
+        systems: CONTACT_SYSTEMS,
+        time_step: "Fixed(2e-10)",
+        ..Default::default()
+    };
+    let mut sim = case.build(dir.path());
+    sim.step();
+    let mut list = sim.world.resource_mut::<NeighbourList>();
+    assert_eq!(list.partner, [1], "the two particles are listed");
+    list.partner[0] = 7;
+    list.builds += 1;
+    sim.step();
 }
 
 #[test]

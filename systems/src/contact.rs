@@ -192,14 +192,20 @@ impl ContactModel {
     }
 }
 
-/// The force-law constants and the first member of every listed pair, in list order: derived
+/// The force-law constants and the two members of every listed pair, in list order: derived
 /// state, recomputed at each neighbour-list build (R* and m* of the pair, coefficients of its
-/// species pair).
+/// species pair). The members are a checked copy of the list's: at every update, each pair
+/// (i, j) has i < j < `particles` and the first members ascend, which is what lets the contact
+/// kernel index the particle arrays without bounds checks (see `contact_rows`).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct PairConstants {
     constants: Vec<ContactConstants>,
     /// The first member i of each listed pair.
     first: Vec<u32>,
+    /// The second member j of each listed pair.
+    second: Vec<u32>,
+    /// The particle count the members were checked against.
+    particles: usize,
     /// The list build they belong to (`NeighbourList::builds`; 0: none yet).
     build: u64,
 }
@@ -207,18 +213,26 @@ pub struct PairConstants {
 impl PairConstants {
     fn update(&mut self, model: &ContactModel, list: &NeighbourList, p: &Particles) {
         let ns = model.species_count;
-        (self.constants, self.first) = row_pairs(&list.row_start)
-            .map(|(i, k)| {
-                let j = list.partner[k] as usize;
-                let (ri, rj, mi, mj) = (p.radius[i], p.radius[j], p.mass[i], p.mass[j]);
-                let constants = ContactConstants::new(
-                    &model.pair[p.species[i] as usize * ns + p.species[j] as usize],
-                    ri * rj / (ri + rj),
-                    mi * mj / (mi + mj),
-                );
-                (constants, i as u32)
-            })
-            .unzip();
+        let n = p.len();
+        self.constants.clear();
+        self.first.clear();
+        self.second.clear();
+        for (i, k) in row_pairs(&list.row_start) {
+            let j = list.partner[k] as usize;
+            assert!(
+                i < j && j < n && self.first.last().is_none_or(|&f| f as usize <= i),
+                "neighbour list pair ({i}, {j}) out of order for {n} particles"
+            );
+            let (ri, rj, mi, mj) = (p.radius[i], p.radius[j], p.mass[i], p.mass[j]);
+            self.constants.push(ContactConstants::new(
+                &model.pair[p.species[i] as usize * ns + p.species[j] as usize],
+                ri * rj / (ri + rj),
+                mi * mj / (mi + mj),
+            ));
+            self.first.push(i as u32);
+            self.second.push(j as u32);
+        }
+        self.particles = n;
         self.build = list.builds;
     }
 }
@@ -584,8 +598,8 @@ impl<'a> Bodies<'a> {
         (bodies, &mut p.force, &mut p.torque)
     }
 
-    /// The same arrays cut to the length of `position`: once an index passed the check of one,
-    /// the compiler drops the checks of the others.
+    /// The same arrays cut to the length of `position` (panics if one is shorter): an index below
+    /// that length is in bounds in every one of them (what `contact_rows` relies on).
     #[inline(always)]
     fn same_length(&self) -> Bodies<'a> {
         let n = self.position.len();
@@ -604,9 +618,10 @@ struct RowInputs<'a> {
     dt: f64,
     walls: &'a [Wall],
     p: Bodies<'a>,
-    row_start: &'a [u32],
+    /// The members and force-law constants of the listed pairs, from [`PairConstants`] (checked:
+    /// i < j < n, i ascending).
     first: &'a [u32],
-    partner: &'a [u32],
+    second: &'a [u32],
     constants: &'a [ContactConstants],
     record_ends: bool,
     record_gains: bool,
@@ -624,17 +639,24 @@ struct RowOutputs<'a> {
     tally: ChunkTally,
 }
 
-/// Pass 1 of [`hertz_mindlin`] on the rows `rows` (one chunk): the pairs (i, j > i) of the
-/// chunk's rows, in list order, then its wall contacts among `near` (the chunk's candidate pairs).
+/// Pass 1 of [`hertz_mindlin`] on the listed pairs `pairs` (those whose first member is in the
+/// chunk), in list order, then its wall contacts among `near` (the chunk's candidate pairs).
 /// Each pair force goes straight to the force and torque of i, and so does minus it (same arm)
 /// to j when j is in the chunk; for j beyond it, the force waits in the pair's slot for pass 2.
 /// One flat loop over the chunk's pairs, not one per row: rows are short (about 2.4 pairs on
 /// the reference bed) and of varying length, so a loop per row mispredicts its exit.
+///
+/// The particle arrays are indexed without bounds checks (`get_unchecked`): the checks cost
+/// 24 of 357 instructions per particle-step on the reference bed (cachegrind). This is sound
+/// because every pair (i, j) of [`PairConstants`] was checked at its update to have
+/// i < j < n (n = the length of every `Bodies` array, see [`Bodies::same_length`]), and `pairs`
+/// holds exactly the pairs with i in the chunk `[out.base, out.base + out.force.len())`, so
+/// i - base and, when j < chunk_end, j - base index the chunk's force and torque.
 #[inline(always)]
 fn contact_rows<V: ContactSpace>(
     inp: &RowInputs,
     out: &mut RowOutputs,
-    rows: Range<usize>,
+    pairs: Range<usize>,
     near: &[(u32, u16, ContactConstants)],
 ) {
     let (p, nw) = (inp.p.same_length(), inp.walls.len());
@@ -642,17 +664,20 @@ fn contact_rows<V: ContactSpace>(
     let chunk_end = out.base + out.force.len();
     let force = &mut *out.force;
     let torque = &mut out.torque[..force.len()];
-    let pairs = inp.row_start[rows.start] as usize..inp.row_start[rows.end] as usize;
     let members = inp.first[pairs.clone()]
         .iter()
-        .zip(&inp.partner[pairs.clone()]);
+        .zip(&inp.second[pairs.clone()]);
     let slots = out.history.iter_mut().zip(out.pair_force.iter_mut());
+    // SAFETY (every `get_unchecked*` below): the indices are in bounds, see the doc comment.
+    let (position, velocity) = (p.position, p.velocity);
+    let (angular_velocity, radius) = (p.angular_velocity, p.radius);
     for (((&i, &j), (h, pair_force)), k) in members.zip(slots).zip(&inp.constants[pairs]) {
         let (i, j) = (i as usize, j as usize);
-        let xi = V::from_space(p.position[i]);
-        let d = V::from_space(p.position[j]) - xi;
+        debug_assert!(out.base <= i && i < j && j < position.len() && i < chunk_end);
+        let (xi, xj) = unsafe { (*position.get_unchecked(i), *position.get_unchecked(j)) };
+        let d = V::from_space(xj) - V::from_space(xi);
         let dist2 = d.length_squared();
-        let (ri, rj) = (p.radius[i], p.radius[j]);
+        let (ri, rj) = unsafe { (*radius.get_unchecked(i), *radius.get_unchecked(j)) };
         let rsum = ri + rj;
         if dist2 >= rsum * rsum {
             out.tally
@@ -664,10 +689,16 @@ fn contact_rows<V: ContactSpace>(
         }
         let dist = dist2.sqrt();
         let nrm = d * (1.0 / dist);
-        let spin = V::spin_from_space(p.angular_velocity[i]) * ri
-            + V::spin_from_space(p.angular_velocity[j]) * rj;
-        let v_c =
-            V::from_space(p.velocity[j]) - V::from_space(p.velocity[i]) - V::spin_cross(spin, nrm);
+        let (wi, wj, vi, vj) = unsafe {
+            (
+                *angular_velocity.get_unchecked(i),
+                *angular_velocity.get_unchecked(j),
+                *velocity.get_unchecked(i),
+                *velocity.get_unchecked(j),
+            )
+        };
+        let spin = V::spin_from_space(wi) * ri + V::spin_from_space(wj) * rj;
+        let v_c = V::from_space(vj) - V::from_space(vi) - V::spin_cross(spin, nrm);
         let mut spring = V::from_space(h.tangential_force);
         let res = hertz_mindlin_force(k, ratio, rsum - dist, nrm, v_c, inp.dt, &mut spring);
         h.tangential_force = spring.to_space();
@@ -678,11 +709,17 @@ fn contact_rows<V: ContactSpace>(
             Partner::Particle(j as u32),
             inp.record_gains,
         );
-        res.force.add_to_space(&mut force[i - out.base]);
-        V::spin_add_to_space(res.arm * ri, &mut torque[i - out.base]);
+        let li = i - out.base;
+        unsafe {
+            res.force.add_to_space(force.get_unchecked_mut(li));
+            V::spin_add_to_space(res.arm * ri, torque.get_unchecked_mut(li));
+        }
         if j < chunk_end {
-            (-res.force).add_to_space(&mut force[j - out.base]);
-            V::spin_add_to_space(res.arm * rj, &mut torque[j - out.base]);
+            let lj = j - out.base;
+            unsafe {
+                (-res.force).add_to_space(force.get_unchecked_mut(lj));
+                V::spin_add_to_space(res.arm * rj, torque.get_unchecked_mut(lj));
+            }
         } else {
             *pair_force = PairForce {
                 force: res.force.to_space(),
@@ -726,20 +763,25 @@ fn contact_forces<V: ContactSpace>(
     if wall_history.near_build != list.builds {
         wall_history.update_near(model, list, p, &walls.walls);
     }
-    if constants.build != list.builds {
+    if constants.build != list.builds || constants.particles != n {
         constants.update(model, list, p);
     }
     events.ended.clear();
     events.area_gains.clear();
 
-    // Pass 1, rows in fixed chunks (see `contact_rows`).
-    let ranges = chunk_ranges(n);
-    let pair_bounds: Vec<usize> = ranges
+    // Pass 1, rows in fixed chunks (see `contact_rows`): chunk c holds the pairs whose first
+    // member is in its particle range.
+    let first = &constants.first;
+    assert_eq!(
+        list.history.len(),
+        first.len(),
+        "pair histories out of step with the list"
+    );
+    let particle_bounds: Vec<usize> = chunk_ranges(n).iter().map(|r| r.start).chain([n]).collect();
+    let pair_bounds: Vec<usize> = particle_bounds
         .iter()
-        .map(|r| list.row_start[r.start] as usize)
-        .chain([list.partner.len()])
+        .map(|&b| first.partition_point(|&i| (i as usize) < b))
         .collect();
-    let particle_bounds: Vec<usize> = ranges.iter().map(|r| r.start).chain([n]).collect();
     let wall_bounds: Vec<usize> = particle_bounds.iter().map(|b| b * nw).collect();
     let near = &wall_history.near;
     let near_bounds: Vec<usize> = particle_bounds
@@ -752,9 +794,8 @@ fn contact_forces<V: ContactSpace>(
         dt,
         walls: &walls.walls,
         p: bodies,
-        row_start: &list.row_start,
-        first: &constants.first,
-        partner: &list.partner,
+        first,
+        second: &constants.second,
         constants: &constants.constants,
         record_ends: events.record_ends,
         record_gains: events.record_area_gains,
@@ -765,13 +806,14 @@ fn contact_forces<V: ContactSpace>(
         .zip(split_at_bounds(&mut *force, &particle_bounds))
         .zip(split_at_bounds(&mut *torque, &particle_bounds))
         .zip(split_at_bounds(&mut wall_history.history, &wall_bounds))
-        .zip(ranges.into_iter().zip(near_bounds.windows(2)))
+        .zip(particle_bounds.windows(2))
+        .zip(pair_bounds.windows(2).zip(near_bounds.windows(2)))
         .collect::<Vec<_>>()
         .into_par_iter()
         .map(
-            |(((((history, pair_force), force), torque), wall_history), (rows, nb))| {
+            |((((((history, pair_force), force), torque), wall_history), rows), (pairs, nb))| {
                 let mut out = RowOutputs {
-                    base: rows.start,
+                    base: rows[0],
                     history,
                     pair_force,
                     force,
@@ -779,7 +821,7 @@ fn contact_forces<V: ContactSpace>(
                     wall_history,
                     tally: ChunkTally::default(),
                 };
-                contact_rows::<V>(&inp, &mut out, rows, &near[nb[0]..nb[1]]);
+                contact_rows::<V>(&inp, &mut out, pairs[0]..pairs[1], &near[nb[0]..nb[1]]);
                 out.tally
             },
         )

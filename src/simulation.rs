@@ -256,6 +256,7 @@ impl Simulation {
         world.insert_resource(StiffnessFactor(factor));
         world.insert_resource(ContactEvents::default());
         world.insert_resource(ContactStats::default());
+        world.insert_resource(HeldForces::default());
         world.insert_resource(NeighbourList::default());
         world.insert_resource(Observables::default());
         world.insert_resource(MirrorSync::default());

@@ -14,7 +14,7 @@ use triboflow::systems::DVec3;
 use triboflow::systems::EPSILON_0;
 use triboflow::systems::charging::{ChargeLedger, CondenserCharging, surface_area};
 use triboflow::systems::electrostatics::{coulomb_pair_force, image_pair_force};
-use triboflow::systems::state::{ContactEvents, ContactStats, Particles};
+use triboflow::systems::state::{ContactEvents, ContactStats, HeldForces, Particles};
 
 const R: f64 = 5e-5;
 
@@ -407,13 +407,20 @@ fn checkpoint_resume_continues_bit_identically() {
     );
 }
 
-/// Forces of one step without integration (the integrator would reset them).
+/// Forces of one step without integration (the integrator would reset them): what the systems
+/// added to the particle forces plus what they hold for the integration pass to add.
 fn forces_of(rows: &str, systems: &str, walls: &str) -> Particles {
     let dir = temp_dir();
     let setup = Setup::new((4e-3, 4e-3), walls, rows, "Fixed(3.4e-8)", systems, false);
     let mut sim = setup.build(dir.path());
     sim.step();
-    sim.particles().clone()
+    let mut p = sim.particles().clone();
+    let n = p.len();
+    let mut held = sim.world.resource_mut::<HeldForces>();
+    for (f, h) in p.force.iter_mut().zip(held.total(n).expect("forces held")) {
+        *f += *h;
+    }
+    p
 }
 
 /// SPEC section 4: two-body Coulomb force q_i q_j/(4 pi eps0 r^2) n_ij (repulsive for like

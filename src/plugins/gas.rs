@@ -92,7 +92,7 @@ impl SystemPlugin for DiFeliceParams {
             total: vec![Default::default(); n],
         });
         ctx.persist::<GasParticleForces>("gas_particle_forces");
-        ctx.add_system_each_step(apply_gas_forces_timed);
+        ctx.add_system_each_step(hold_gas_forces);
         Ok(())
     }
 }

@@ -49,7 +49,7 @@
 use crate::EPSILON_0;
 use crate::parallel::split_at_bounds;
 use crate::renumber::Permutation;
-use crate::state::{Clock, Particles, Walls};
+use crate::state::{Clock, HeldForces, Particles, Walls};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -1019,39 +1019,38 @@ fn due(step: u64, every: u64, stored: usize, n: usize) -> bool {
     step.is_multiple_of(every.max(1)) || stored != n
 }
 
-/// System: Coulomb forces, recomputed on every `every`-th step, the stored force added each step.
-/// Runs every step in [`crate::StepSet::Electrostatics`].
+/// System: Coulomb forces, recomputed on every `every`-th step and held ([`HeldForces`]: the
+/// integration pass adds them on every step). Runs every step in
+/// [`crate::StepSet::Electrostatics`].
 pub fn coulomb_cutoff(
     clock: Res<Clock>,
     mut state: ResMut<CoulombState>,
-    mut particles: ResMut<Particles>,
+    particles: Res<Particles>,
+    mut held: ResMut<HeldForces>,
 ) {
-    let p = &mut *particles;
-    if due(clock.step, state.every, state.force.len(), p.len()) {
+    let p = &*particles;
+    let updated = due(clock.step, state.every, state.force.len(), p.len());
+    if updated {
         state.update(p);
     }
-    add_forces(&mut p.force, &state.force);
+    held.refresh("coulomb_cutoff", updated, &state.force);
 }
 
-/// System: image forces of the conducting walls, recomputed on every `every`-th step, the stored
-/// force added each step. Runs every step in [`crate::StepSet::Electrostatics`].
+/// System: image forces of the conducting walls, recomputed on every `every`-th step and held
+/// ([`HeldForces`]). Runs every step in [`crate::StepSet::Electrostatics`].
 pub fn image_force(
     clock: Res<Clock>,
     walls: Res<Walls>,
     mut state: ResMut<ImageState>,
-    mut particles: ResMut<Particles>,
+    particles: Res<Particles>,
+    mut held: ResMut<HeldForces>,
 ) {
-    let p = &mut *particles;
-    if due(clock.step, state.every, state.force.len(), p.len()) {
+    let p = &*particles;
+    let updated = due(clock.step, state.every, state.force.len(), p.len());
+    if updated {
         state.update(p, &walls);
     }
-    add_forces(&mut p.force, &state.force);
-}
-
-fn add_forces(force: &mut [DVec3], stored: &[DVec3]) {
-    for (f, s) in force.iter_mut().zip(stored) {
-        *f += *s;
-    }
+    held.refresh("image_force", updated, &state.force);
 }
 
 /// Direct O(n^2) Coulomb sum over all pairs within `cutoff` (`f64::INFINITY`: untruncated), in
@@ -1507,6 +1506,7 @@ mod timing {
         w.insert_resource(Gravity(DVec3::new(0.0, -9.81, 0.0)));
         w.insert_resource(ContactEvents::default());
         w.insert_resource(ContactStats::default());
+        w.insert_resource(HeldForces::default());
         let mut s = Schedule::default();
         s.set_executor(SingleThreadedExecutor::new());
         if coulomb {

@@ -6,30 +6,33 @@
 //! with the quasi-2D constraint (v_z = 0, only omega_z) and the force/torque reset for the next
 //! step. Gravity is the body acceleration g of the `gravity` system (no per-step pass of its own).
 //!
-//! The pass also does, chunk by chunk, the per-particle work of two other steps, so that a step
-//! needs no parallel loop for them (on 2 threads each such loop cost about 2.5 us, as much as
-//! its work): before advancing a chunk it adds the contact forces still pending for its
-//! particles (pass 2 of `hertz_mindlin`, [`add_cross_chunk_forces`]), and after, it finds their
-//! largest displacement since the last neighbour-list build, which the next step's
-//! `neighbour_grid` uses for its rebuild check ([`NeighbourList::moved`]).
+//! The pass also does, chunk by chunk, the per-particle work of three other steps, so that a
+//! step needs no loop of its own for them (on 2 threads each parallel loop cost about 2.5 us, as
+//! much as its work, and each serial one left a thread idle): before advancing a chunk it adds
+//! the contact forces still pending for its particles (pass 2 of `hertz_mindlin`,
+//! [`add_cross_chunk_forces`]) and the held multi-rate forces ([`HeldForces`]: Coulomb, image,
+//! gas), and after, it finds their largest displacement since the last neighbour-list build,
+//! which the next step's `neighbour_grid` uses for its rebuild check ([`NeighbourList::moved`]).
 
 use crate::contact::add_cross_chunk_forces;
 use crate::neighbour::NeighbourList;
 use crate::parallel::CHUNK;
-use crate::state::{Clock, Column, Gravity, Particles};
+use crate::state::{Clock, Column, Gravity, HeldForces, Particles};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::SystemChangeTick;
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// System: completes the contact forces, advances velocities and positions by one step, resets
-/// forces and torques, and records the largest displacement since the last list build.
+/// System: completes the contact forces, adds the held forces, advances velocities and
+/// positions by one step, resets forces and torques, and records the largest displacement since
+/// the last list build.
 pub fn leapfrog(
     clock: Res<Clock>,
     column: Res<Column>,
     gravity: Option<Res<Gravity>>,
     mut particles: ResMut<Particles>,
     mut list: Option<ResMut<NeighbourList>>,
+    mut held: Option<ResMut<HeldForces>>,
     ticks: SystemChangeTick,
 ) {
     let dt = clock.dt;
@@ -40,6 +43,8 @@ pub fn leapfrog(
     let list_ref = list.as_deref();
     let built = list_ref.filter(|l| l.reference_position.len() == n);
     let radius = &p.radius;
+    let held = held.as_deref_mut().and_then(|h| h.total(n));
+    let kick = Kick { dt, g, planar };
     let largest = p
         .position
         .par_chunks_mut(CHUNK)
@@ -51,31 +56,25 @@ pub fn leapfrog(
         .zip(p.inv_inertia.par_chunks(CHUNK))
         .enumerate()
         .map(|(c, ((((((x, v), w), f), t), inv_m), inv_i))| {
+            let start = c * CHUNK;
             if let Some(l) = list_ref {
-                add_cross_chunk_forces(l, radius, planar, c * CHUNK, f, t);
+                add_cross_chunk_forces(l, radius, planar, start, f, t);
             }
-            let masses = inv_m.iter().zip(inv_i);
-            for ((((x, v), w), (f, t)), (inv_m, inv_i)) in x
-                .iter_mut()
-                .zip(v)
-                .zip(w)
-                .zip(f.iter_mut().zip(t))
-                .zip(masses)
-            {
-                let mut vk = *v + dt * (*f * *inv_m + g);
-                let mut wk = *w + (dt * inv_i) * *t;
-                if planar {
-                    vk.z = 0.0;
-                    wk.x = 0.0;
-                    wk.y = 0.0;
-                }
-                *v = vk;
-                *w = wk;
-                *x += dt * vk;
-                *f = DVec3::ZERO;
-                *t = DVec3::ZERO;
+            let chunk = Chunk {
+                x: &mut *x,
+                v,
+                w,
+                f,
+                t,
+                inv_m,
+                inv_i,
+            };
+            match held {
+                Some(h) => kick.advance(chunk, h[start..].iter().copied()),
+                // Adding -0 leaves every force bit as it is (x + -0 = x, also for x = -0).
+                None => kick.advance(chunk, std::iter::repeat(DVec3::splat(-0.0))),
             }
-            built.map_or(0.0, |l| l.largest_displacement_squared(c * CHUNK, x))
+            built.map_or(0.0, |l| l.largest_displacement_squared(start, x))
         })
         .reduce(|| 0.0, f64::max);
     let measured = built.is_some();
@@ -84,6 +83,52 @@ pub fn leapfrog(
         if measured {
             // The tick this run leaves on the particles (it changed them above).
             l.moved = Some((largest, ticks.this_run()));
+        }
+    }
+}
+
+/// The particle arrays of one chunk.
+struct Chunk<'a> {
+    x: &'a mut [DVec3],
+    v: &'a mut [DVec3],
+    w: &'a mut [DVec3],
+    f: &'a mut [DVec3],
+    t: &'a mut [DVec3],
+    inv_m: &'a [f64],
+    inv_i: &'a [f64],
+}
+
+/// One leapfrog step: time step dt \[s\], body acceleration g [m/s^2], quasi-2D constraint.
+#[derive(Clone, Copy)]
+struct Kick {
+    dt: f64,
+    g: DVec3,
+    planar: bool,
+}
+
+impl Kick {
+    /// Advances the particles of `c` (see the module docs) under their forces plus `held` (one
+    /// held force per particle, in order), and resets their forces and torques.
+    #[inline(always)]
+    fn advance(&self, c: Chunk, held: impl Iterator<Item = DVec3>) {
+        let Kick { dt, g, planar } = *self;
+        let masses = c.inv_m.iter().zip(c.inv_i);
+        let state = c.x.iter_mut().zip(c.v).zip(c.w);
+        for (((x, v), w), ((f, t), ((inv_m, inv_i), held))) in
+            state.zip(c.f.iter_mut().zip(c.t).zip(masses.zip(held)))
+        {
+            let mut vk = *v + dt * ((*f + held) * *inv_m + g);
+            let mut wk = *w + (dt * inv_i) * *t;
+            if planar {
+                vk.z = 0.0;
+                wk.x = 0.0;
+                wk.y = 0.0;
+            }
+            *v = vk;
+            *w = wk;
+            *x += dt * vk;
+            *f = DVec3::ZERO;
+            *t = DVec3::ZERO;
         }
     }
 }

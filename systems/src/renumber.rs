@@ -6,7 +6,8 @@
 //!
 //! A renumbering moves every piece of per-particle state of the run to the new index, in one
 //! place ([`renumber_world`]): the particle arrays, the contact histories (particle-particle and
-//! particle-wall), the stored multi-rate forces (Coulomb, image, gas) and the entity mirror
+//! particle-wall), the stored multi-rate forces (Coulomb, image, gas; their held copies in
+//! `HeldForces` are cleared, and each source holds its force again) and the entity mirror
 //! (`ParticleIndex`). A plug-in that keeps its own per-particle arrays registers a hook in
 //! [`RenumberHooks`]. Particle ids (`Particles::id`) never change.
 
@@ -15,7 +16,7 @@ use crate::contact::WallContactHistory;
 use crate::electrostatics::{CoulombState, ImageState};
 use crate::gas::drag::GasParticleForces;
 use crate::neighbour::NeighbourList;
-use crate::state::Particles;
+use crate::state::{HeldForces, Particles};
 use bevy_ecs::component::Mutable;
 use bevy_ecs::prelude::*;
 
@@ -110,6 +111,13 @@ impl Renumber for ImageState {
     }
 }
 
+impl Renumber for HeldForces {
+    /// Cleared: each source holds its own (renumbered) force again on its next step.
+    fn renumber(&mut self, _perm: &Permutation) {
+        self.clear();
+    }
+}
+
 impl Renumber for GasParticleForces {
     fn renumber(&mut self, perm: &Permutation) {
         perm.gather(&mut self.beta);
@@ -142,6 +150,7 @@ pub fn renumber_world(world: &mut World, perm: &Permutation) {
     renumber_resource::<CoulombState>(world, perm);
     renumber_resource::<ImageState>(world, perm);
     renumber_resource::<GasParticleForces>(world, perm);
+    renumber_resource::<HeldForces>(world, perm);
     for mut index in world.query::<&mut ParticleIndex>().iter_mut(world) {
         index.0 = perm.old_to_new[index.0 as usize];
     }

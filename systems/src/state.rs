@@ -248,3 +248,60 @@ pub struct ContactStats {
     /// Cumulative particle-wall collisions.
     pub wall_collisions: u64,
 }
+
+/// Held forces: forces that a system recomputes every k DEM steps (multi-rate: Coulomb, image,
+/// gas drag) and that act on every step. Each such system holds its latest force here under its
+/// name ([`HeldForces::refresh`]) instead of adding it to [`Particles::force`] on every step; the
+/// integration pass adds their sum to the particle forces chunk by chunk inside its parallel
+/// loop. (One serial pass per system per step cost about 4 % of the chargeable step on 2
+/// threads: doubling the three passes slowed `chargeable_50` by 2.5 % on 1 thread, 3.6 % on 2.) A component system (see
+/// `components`) therefore sees in `Force` the forces added so far without the held ones.
+///
+/// Derived state, not persisted: a source holds its force again when its entry does not match
+/// it in length (the first step, a restart, a renumbering, which clears every entry).
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct HeldForces {
+    /// (source name, its force by particle index \[N\]), in the order first held.
+    sources: Vec<(&'static str, Vec<DVec3>)>,
+    /// The sum of the sources, in that order \[N\] ...
+    total: Vec<DVec3>,
+    /// ... unless a source changed since it was taken.
+    stale: bool,
+}
+
+impl HeldForces {
+    /// Holds `force` (by particle index) as the force of source `name` from now on, when it
+    /// `changed` or is not held yet for as many particles.
+    pub fn refresh(&mut self, name: &'static str, changed: bool, force: &[DVec3]) {
+        match self.sources.iter_mut().find(|(s, _)| *s == name) {
+            Some((_, held)) if changed || held.len() != force.len() => {
+                held.clear();
+                held.extend_from_slice(force);
+            }
+            Some(_) => return,
+            None => self.sources.push((name, force.to_vec())),
+        }
+        self.stale = true;
+    }
+
+    /// The sum of the held forces by particle index, the sources added in the order they were
+    /// first held (`None` when nothing is held for `n` particles).
+    pub fn total(&mut self, n: usize) -> Option<&[DVec3]> {
+        if self.stale {
+            self.total.clear();
+            self.total.resize(n, DVec3::ZERO);
+            for (_, f) in self.sources.iter().filter(|(_, f)| f.len() == n) {
+                for (t, f) in self.total.iter_mut().zip(f) {
+                    *t += *f;
+                }
+            }
+            self.stale = false;
+        }
+        (self.total.len() == n && !self.sources.is_empty()).then_some(&self.total[..])
+    }
+
+    /// Forgets every held force (their sources hold them again on their next step).
+    pub fn clear(&mut self) {
+        *self = HeldForces::default();
+    }
+}

@@ -22,7 +22,7 @@
 
 use super::field::{GasField, Nodes};
 use crate::parallel::CHUNK;
-use crate::state::Particles;
+use crate::state::{HeldForces, Particles};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -269,13 +269,15 @@ fn particle_forces_k<const K: usize>(
         });
 }
 
-/// System (every DEM step): adds the held gas forces f_d + f_p to the particle forces.
-pub fn apply_gas_forces(forces: Res<GasParticleForces>, mut particles: ResMut<Particles>) {
-    if forces.total.len() != particles.len() {
-        return;
-    }
-    // A serial pass: 2500 additions cost ~2 us, less than waking the thread pool.
-    for (f, g) in particles.force.iter_mut().zip(&forces.total) {
-        *f += *g;
+/// System (`di_felice_drag`, every DEM step): holds the gas forces f_d + f_p of the last gas
+/// step ([`HeldForces`]: the integration pass adds them on every step), again whenever a gas
+/// step changed them.
+pub fn hold_gas_forces(
+    forces: Res<GasParticleForces>,
+    particles: Res<Particles>,
+    mut held: ResMut<HeldForces>,
+) {
+    if forces.total.len() == particles.len() {
+        held.refresh("di_felice_drag", forces.is_changed(), &forces.total);
     }
 }

@@ -14,8 +14,9 @@
 //! those steps, in step order: the porosity is recomputed (phase `DragCoupling`); the drag
 //! coefficients are spread onto the faces, the gas takes its sub-steps with the drag implicit and
 //! the particles frozen, and the particle forces are evaluated with the sub-step-averaged gas state
-//! (phase `GasUpdate`); on every DEM step the held forces are added to the particles (phase
-//! `DragCoupling`). Particles move by < 1e-5 of a cell during a gas step of the reference case.
+//! (phase `GasUpdate`); on the next DEM step `di_felice_drag` holds them (phase `DragCoupling`,
+//! [`HeldForces`](crate::state::HeldForces)), and the integration pass adds them on every DEM
+//! step. Particles move by < 1e-5 of a cell during a gas step of the reference case.
 //!
 //! Gas cells are also entities ([`GasCell`] with [`Porosity`], [`GasVelocity`], [`Pressure`],
 //! [`GasDensity`], [`MomentumSource`]): a mirror of the field written by
@@ -27,7 +28,7 @@ pub mod porosity;
 pub mod solver;
 
 pub use drag::{
-    DiFeliceParams, GasParticleForces, apply_gas_forces, di_felice_coefficient, di_felice_force,
+    DiFeliceParams, GasParticleForces, di_felice_coefficient, di_felice_force, hold_gas_forces,
 };
 pub use field::{GasField, GasGrid, GasProperties};
 pub use porosity::{PorosityMapping, PorosityParams, update_porosity};
@@ -122,8 +123,6 @@ pub struct GasTimers {
     pub porosity: f64,
     /// Gas steps including the drag coefficients and particle forces \[s\].
     pub gas: f64,
-    /// Adding the held forces on every DEM step \[s\].
-    pub apply: f64,
     /// Gas steps timed.
     pub gas_steps: u64,
 }
@@ -245,19 +244,6 @@ pub fn gas_system(
     if let Some(mut t) = timers {
         t.gas += start.elapsed().as_secs_f64();
         t.gas_steps += 1;
-    }
-}
-
-/// System (`di_felice_drag`, every DEM step): adds the held gas forces, timed.
-pub fn apply_gas_forces_timed(
-    forces: Res<GasParticleForces>,
-    particles: ResMut<Particles>,
-    timers: Option<ResMut<GasTimers>>,
-) {
-    let start = std::time::Instant::now();
-    apply_gas_forces(forces, particles);
-    if let Some(mut t) = timers {
-        t.apply += start.elapsed().as_secs_f64();
     }
 }
 

@@ -195,8 +195,9 @@ impl ContactModel {
 /// The force-law constants and the two members of every listed pair, in list order: derived
 /// state, recomputed at each neighbour-list build (R* and m* of the pair, coefficients of its
 /// species pair). The members are a checked copy of the list's: at every update, each pair
-/// (i, j) has i < j < `particles` and the first members ascend, which is what lets the contact
-/// kernel index the particle arrays without bounds checks (see `contact_rows`).
+/// (i, j) is checked to have i < j < `particles` (the first members ascend by construction: the
+/// rows are walked in order), which is what lets the contact kernel index the particle arrays
+/// without bounds checks (see `contact_rows`).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct PairConstants {
     constants: Vec<ContactConstants>,
@@ -220,7 +221,7 @@ impl PairConstants {
         for (i, k) in row_pairs(&list.row_start) {
             let j = list.partner[k] as usize;
             assert!(
-                i < j && j < n && self.first.last().is_none_or(|&f| f as usize <= i),
+                i < j && j < n,
                 "neighbour list pair ({i}, {j}) out of order for {n} particles"
             );
             let (ri, rj, mi, mj) = (p.radius[i], p.radius[j], p.mass[i], p.mass[j]);
@@ -619,7 +620,7 @@ struct RowInputs<'a> {
     walls: &'a [Wall],
     p: Bodies<'a>,
     /// The members and force-law constants of the listed pairs, from [`PairConstants`] (checked:
-    /// i < j < n, i ascending).
+    /// i < j < n; i ascending).
     first: &'a [u32],
     second: &'a [u32],
     constants: &'a [ContactConstants],

@@ -7,15 +7,23 @@
 //! - `contacts_coulomb_step`: a whole DEM step of the benchmark scenario (neighbour list,
 //!   Hertz-Mindlin contacts, Coulomb with k = 1, integration);
 //! - `contacts_step`: the same step without Coulomb (scenarios/bench/contacts.ron), for the
-//!   Coulomb share of the step.
+//!   Coulomb share of the step;
+//! - `coulomb_divider_floor`: only the correctly rounded square root and division of the pair
+//!   coefficient k_e q_a q_b / (r^2 sqrt(r^2)) of every listed pair, from precomputed r^2, 4 pairs
+//!   per AVX2 instruction (1 thread): the floor of any f64 kernel that computes the coefficient
+//!   this way, whatever its memory layout (on x86-64 without AVX2 the loop is 2-wide SSE2);
+//! - `coulomb_divider_floor_f32`: the same in single precision (8 pairs per AVX2 instruction),
+//!   for comparison: not a kernel triboflow has.
 //!
 //! `cargo bench --bench electrostatics`. The whole-run figure beside LAMMPS is `bench/run`
 //! (`triboflow bench scenarios/bench/contacts_coulomb.ron --threads T`).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::hint::black_box;
 use std::path::Path;
 use triboflow::scenario::Scenario;
-use triboflow::systems::electrostatics::CoulombState;
+use triboflow::systems::electrostatics::{COULOMB_CONSTANT, CoulombState};
+use triboflow::systems::state::Particles;
 use triboflow::{Registry, Simulation};
 
 fn load(name: &str) -> Option<Simulation> {
@@ -53,7 +61,82 @@ fn electrostatics(c: &mut Criterion) {
             pool.install(|| b.iter(|| contacts.step()))
         });
     }
+    let (qq, r2) = listed_pairs(&coulomb.particles().clone(), &coulomb);
+    let mut s = vec![0.0; qq.len()];
+    group.throughput(Throughput::Elements(qq.len() as u64));
+    group.bench_function("coulomb_divider_floor/1_thread", |b| {
+        b.iter(|| pair_coefficients(black_box(&qq), black_box(&r2), &mut s))
+    });
+    let (qq, r2) = (single(&qq), single(&r2));
+    let mut s = vec![0.0f32; qq.len()];
+    group.bench_function("coulomb_divider_floor_f32/1_thread", |b| {
+        b.iter(|| pair_coefficients(black_box(&qq), black_box(&r2), &mut s))
+    });
     group.finish();
+}
+
+/// (k_e q_a q_b, r^2) of every pair of the Coulomb list of `sim`, at the current positions.
+fn listed_pairs(p: &Particles, sim: &Simulation) -> (Vec<f64>, Vec<f64>) {
+    let mut state = sim.world.resource::<CoulombState>().clone();
+    state.update(p);
+    let list = &state.list;
+    let (mut qq, mut r2) = (Vec::new(), Vec::new());
+    for a in 0..list.order.len() {
+        let i = list.order[a] as usize;
+        for &b in &list.partner[list.row_start[a] as usize..list.row_start[a + 1] as usize] {
+            let j = list.order[b as usize] as usize;
+            qq.push(COULOMB_CONSTANT * p.charge[i] * p.charge[j]);
+            r2.push((p.position[j] - p.position[i]).length_squared());
+        }
+    }
+    (qq, r2)
+}
+
+/// The values rounded to f32.
+fn single(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&x| x as f32).collect()
+}
+
+/// s = qq / (r^2 sqrt(r^2)) per pair, vectorised for AVX2 where the CPU has it.
+fn pair_coefficients<F: Float>(qq: &[F], r2: &[F], s: &mut [F]) {
+    #[cfg(target_arch = "x86_64")]
+    if is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected.
+        return unsafe { pair_coefficients_avx2(qq, r2, s) };
+    }
+    pair_coefficients_portable(qq, r2, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pair_coefficients_avx2<F: Float>(qq: &[F], r2: &[F], s: &mut [F]) {
+    pair_coefficients_portable(qq, r2, s)
+}
+
+#[inline(always)]
+fn pair_coefficients_portable<F: Float>(qq: &[F], r2: &[F], s: &mut [F]) {
+    for ((s, &q), &d2) in s.iter_mut().zip(qq).zip(r2) {
+        *s = q / (d2 * d2.sqrt());
+    }
+}
+
+/// f64 or f32: what the coefficient needs.
+trait Float: Copy + std::ops::Mul<Output = Self> + std::ops::Div<Output = Self> {
+    fn sqrt(self) -> Self;
+}
+
+impl Float for f64 {
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+}
+
+impl Float for f32 {
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f32::sqrt(self)
+    }
 }
 
 criterion_group!(benches, electrostatics);

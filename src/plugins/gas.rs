@@ -197,7 +197,6 @@ impl SystemPlugin for GasParams {
             substeps,
         ));
         ctx.world.insert_resource(self.clone());
-        ctx.world.insert_resource(GasTimers::default());
         ctx.persist::<GasField>("gas_field");
         ctx.add_system_each_step(gas_system);
         spawn_gas_cells(ctx.world);

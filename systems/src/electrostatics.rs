@@ -45,6 +45,26 @@
 //! request (see `RowKernel::detect`). Each vector kernel gives the same bits as the portable code
 //! of its lane count, and has a planar variant that skips the z terms (all exactly zero) when
 //! every record has the same z.
+//!
+//! ## What bounds the update
+//!
+//! The square root and the division alone, 4 pairs per AVX2 instruction from precomputed r^2,
+//! take 107-117 us for the 101 602 listed pairs of the reference bed on 1 thread (1.05-1.15 ns
+//! per pair, two runs of `cargo bench --bench electrostatics -- coulomb_divider_floor`,
+//! 2026-12-18; 38 us in f32): the divider's throughput, the floor of any f64 kernel with this
+//! coefficient. The whole update takes 227 us on 1 thread and 151 us on 2 (`-- coulomb_update`,
+//! the same day). The pair loop runs at about 2 x that floor because each group's chain
+//! (gather, r^2, square root, division, force, window update; about 65 cycles by the
+//! instructions' latencies) is longer than the machine can overlap with the next groups.
+//! Measured and not kept (2026-12-18, 1 thread, minimum per update against 224 us for this
+//! kernel): software pipelining, the coefficient of the next group computed before the forces
+//! of this one are applied (215 us at depth 2; 253 us at depth 3, register spills); the
+//! coefficient from the f32 square root and division plus one f64 Newton step (304 us: a
+//! longer chain); in a standalone prototype, the pair loop alone over rows of clusters of 4
+//! Morton-ordered slots loaded as whole vectors (1.67 x the pairs computed; 204 us,
+//! divider-bound) and the same with a divider-free inverse square root (262 us). Figures below
+//! marked `bed_coulomb_only` are minima of the development timing test that `coulomb_update`
+//! replaced.
 
 use crate::EPSILON_0;
 use crate::parallel::split_at_bounds;
@@ -1405,251 +1425,6 @@ mod tests {
         ];
         for (f, e) in state.force.iter().zip(expected) {
             assert!((*f - e).length() <= 1e-15 * e.length(), "{f:?} vs {e:?}");
-        }
-    }
-}
-
-/// Development timing of the kernels on the reference bed (`cargo test --release -p
-/// triboflow-systems -- --ignored --nocapture bed_timing`); the benchmark of record is
-/// `benches/electrostatics.rs`.
-#[cfg(test)]
-mod timing {
-    use super::*;
-    use crate::contact::{
-        ContactModel, HertzMindlinParams, PairConstants, WallContactHistory, hertz_mindlin,
-    };
-    use crate::integrate::leapfrog;
-    use crate::neighbour::{NeighbourList, neighbour_grid};
-    use crate::state::*;
-    use bevy_ecs::schedule::{IntoScheduleConfigs, Schedule, SingleThreadedExecutor};
-    use std::time::Instant;
-
-    fn bed() -> (Particles, SpeciesTable, Walls) {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/bench/bed.csv");
-        let text =
-            std::fs::read_to_string(path).expect("../shared/bench/bed.csv next to the repository");
-        let material = Material {
-            name: "p".into(),
-            youngs_modulus: 8.9e9,
-            poisson_ratio: 0.3,
-            density: 1500.0,
-            friction: 0.3,
-            work_function: 0.0,
-        };
-        let species = Species {
-            name: "bed".into(),
-            material: material.clone(),
-            radius: 5e-5,
-        };
-        let mut p = Particles::default();
-        for line in text.lines().skip(1) {
-            let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
-            p.push(v[0] as u64, 0, &species, v[4], DVec3::new(v[1], v[2], v[3]));
-        }
-        for k in 0..p.len() {
-            p.charge[k] = if p.id[k] % 2 == 1 { 1e-12 } else { -1e-12 };
-        }
-        let wall = |name: &str, normal: DVec3, offset: f64| Wall {
-            name: name.into(),
-            normal,
-            offset,
-            material: material.clone(),
-            conductive: true,
-        };
-        let walls = Walls {
-            walls: vec![
-                wall("left", DVec3::X, 0.0),
-                wall("right", -DVec3::X, -4e-3),
-                wall("bottom", DVec3::Y, 0.0),
-            ],
-        };
-        (
-            p,
-            SpeciesTable {
-                species: vec![species],
-            },
-            walls,
-        )
-    }
-
-    fn world(coulomb: bool) -> (World, Schedule) {
-        let (p, species, walls) = bed();
-        let mut w = World::new();
-        let model = ContactModel::new(
-            &HertzMindlinParams {
-                restitution: Some(0.9),
-                tangential_damping_ratio: 1.0,
-            },
-            &species,
-            &walls,
-        );
-        let mut list = NeighbourList::new(1e-5);
-        list.rebuild(&p);
-        w.insert_resource(WallContactHistory::new(p.len() * 3));
-        w.insert_resource(PairConstants::default());
-        w.insert_resource(CoulombState::new(500e-6, 25e-6, 1));
-        w.insert_resource(p);
-        w.insert_resource(species);
-        w.insert_resource(walls);
-        w.insert_resource(model);
-        w.insert_resource(list);
-        w.insert_resource(Clock {
-            dt: 3.4e-8,
-            step: 0,
-        });
-        w.insert_resource(Column {
-            width: 4e-3,
-            height: 32e-3,
-            depth: 1e-4,
-            dimension: Dimension::Quasi2d { depth: 1e-4 },
-        });
-        w.insert_resource(Gravity(DVec3::new(0.0, -9.81, 0.0)));
-        w.insert_resource(ContactEvents::default());
-        w.insert_resource(ContactStats::default());
-        w.insert_resource(HeldForces::default());
-        let mut s = Schedule::default();
-        s.set_executor(SingleThreadedExecutor::new());
-        if coulomb {
-            s.add_systems((neighbour_grid, hertz_mindlin, coulomb_cutoff, leapfrog).chain());
-        } else {
-            s.add_systems((neighbour_grid, hertz_mindlin, leapfrog).chain());
-        }
-        (w, s)
-    }
-
-    fn rate(coulomb: bool, threads: usize, steps: usize) -> f64 {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let (mut w, mut s) = world(coulomb);
-            for _ in 0..100 {
-                s.run(&mut w);
-                w.resource_mut::<Clock>().step += 1;
-            }
-            let t = Instant::now();
-            for _ in 0..steps {
-                s.run(&mut w);
-                w.resource_mut::<Clock>().step += 1;
-            }
-            2500.0 * steps as f64 / t.elapsed().as_secs_f64()
-        })
-    }
-
-    /// Only Coulomb updates, single thread: for `perf stat` cycle counts.
-    #[test]
-    #[ignore]
-    fn bed_coulomb_only() {
-        let steps: usize = std::env::var("STEPS")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(2000);
-        let (p, _, _) = bed();
-        let mut state = CoulombState::new(500e-6, 25e-6, 1);
-        let threads: usize = std::env::var("THREADS")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(1);
-        let (mut best, mut total) = (f64::INFINITY, 0.0);
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                for _ in 0..steps {
-                    let t = Instant::now();
-                    state.update(&p);
-                    let e = t.elapsed().as_secs_f64();
-                    best = best.min(e);
-                    total += e;
-                }
-            });
-        println!(
-            "kernel {:?} threads {threads} pairs {} updates {}: min {:.1} us, mean {:.1} us per update",
-            RowKernel::detect(),
-            state.list.pair_count(),
-            state.updates,
-            best * 1e6,
-            total / steps as f64 * 1e6
-        );
-    }
-
-    /// Minimum and mean step time of contacts only and of contacts + Coulomb.
-    #[test]
-    #[ignore]
-    fn bed_step_min() {
-        let steps: usize = std::env::var("STEPS")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(1000);
-        let threads: usize = std::env::var("THREADS")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(1);
-        for coulomb in [false, true] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            let (best, mean) = pool.install(|| {
-                let (mut w, mut s) = world(coulomb);
-                let (mut best, mut total) = (f64::INFINITY, 0.0);
-                for k in 0..steps + 50 {
-                    let t = Instant::now();
-                    s.run(&mut w);
-                    w.resource_mut::<Clock>().step += 1;
-                    if k >= 50 {
-                        best = best.min(t.elapsed().as_secs_f64());
-                        total += t.elapsed().as_secs_f64();
-                    }
-                }
-                (best, total / steps as f64)
-            });
-            println!(
-                "threads {threads} coulomb {coulomb}: step min {:.1} us mean {:.1} us",
-                best * 1e6,
-                mean * 1e6
-            );
-        }
-    }
-
-    #[test]
-    #[ignore]
-    fn bed_timing() {
-        let steps: usize = std::env::var("STEPS")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(2000);
-        let (p, _, _) = bed();
-        let mut state = CoulombState::new(500e-6, 25e-6, 1);
-        state.update(&p);
-        println!(
-            "coulomb pairs listed {} ({:.1} per particle)",
-            state.list.pair_count(),
-            state.list.pair_count() as f64 / p.len() as f64
-        );
-        for threads in [1, 2] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            let per = pool.install(|| {
-                let t = Instant::now();
-                for _ in 0..steps {
-                    state.update(&p);
-                }
-                t.elapsed().as_secs_f64() / steps as f64
-            });
-            println!("threads={threads} coulomb update {:.1} us", per * 1e6);
-            println!(
-                "threads={threads} contacts only {:.3e} particle-steps/s",
-                rate(false, threads, steps)
-            );
-            println!(
-                "threads={threads} contacts+coulomb {:.3e} particle-steps/s",
-                rate(true, threads, steps)
-            );
         }
     }
 }

@@ -116,17 +116,6 @@ pub fn sync_gas_components(world: &mut World) {
     });
 }
 
-/// Wall-clock time spent in the gas systems (instrumentation; not part of the state).
-#[derive(Resource, Clone, Copy, Debug, Default)]
-pub struct GasTimers {
-    /// Porosity updates \[s\].
-    pub porosity: f64,
-    /// Gas steps including the drag coefficients and particle forces \[s\].
-    pub gas: f64,
-    /// Gas steps timed.
-    pub gas_steps: u64,
-}
-
 /// One gas step at DEM time `t` without the ECS: inlet velocity from the schedule, first-step
 /// initialisation, drag coefficients, `substeps` acoustic sub-steps, sub-step averages, particle
 /// forces (`drag` given: coupled).
@@ -205,21 +194,15 @@ pub fn porosity_system(
     params: Res<PorosityParams>,
     p: Res<Particles>,
     mut field: ResMut<GasField>,
-    timers: Option<ResMut<GasTimers>>,
 ) {
     if !clock.step.is_multiple_of(field.every) {
         return;
     }
-    let start = std::time::Instant::now();
     update_porosity(&mut field, &p, &params);
-    if let Some(mut t) = timers {
-        t.porosity += start.elapsed().as_secs_f64();
-    }
 }
 
 /// System (`gas`, phase GasUpdate): one gas step every `GasField::every` DEM steps, coupled to
 /// the particles when the drag is installed.
-#[allow(clippy::too_many_arguments)]
 pub fn gas_system(
     clock: Res<Clock>,
     gravity: Option<Res<Gravity>>,
@@ -228,12 +211,10 @@ pub fn gas_system(
     forces: Option<ResMut<GasParticleForces>>,
     p: Res<Particles>,
     mut field: ResMut<GasField>,
-    timers: Option<ResMut<GasTimers>>,
 ) {
     if !clock.step.is_multiple_of(field.every) {
         return;
     }
-    let start = std::time::Instant::now();
     let g = gravity.map_or(DVec3::ZERO, |g| g.0);
     let mut forces = forces;
     let coupling = match (drag.as_deref(), forces.as_deref_mut()) {
@@ -241,10 +222,6 @@ pub fn gas_system(
         _ => None,
     };
     coupled_gas_step(&mut field, &params, g, clock.time(), &p, coupling);
-    if let Some(mut t) = timers {
-        t.gas += start.elapsed().as_secs_f64();
-        t.gas_steps += 1;
-    }
 }
 
 #[cfg(test)]

@@ -23,7 +23,6 @@ use std::hint::black_box;
 use std::path::Path;
 use triboflow::scenario::Scenario;
 use triboflow::systems::electrostatics::{COULOMB_CONSTANT, CoulombState};
-use triboflow::systems::state::Particles;
 use triboflow::{Registry, Simulation};
 
 fn load(name: &str) -> Option<Simulation> {
@@ -61,7 +60,7 @@ fn electrostatics(c: &mut Criterion) {
             pool.install(|| b.iter(|| contacts.step()))
         });
     }
-    let (qq, r2) = listed_pairs(&coulomb.particles().clone(), &coulomb);
+    let (qq, r2) = listed_pairs(&coulomb);
     let mut s = vec![0.0; qq.len()];
     group.throughput(Throughput::Elements(qq.len() as u64));
     group.bench_function("coulomb_divider_floor/1_thread", |b| {
@@ -76,7 +75,8 @@ fn electrostatics(c: &mut Criterion) {
 }
 
 /// (k_e q_a q_b, r^2) of every pair of the Coulomb list of `sim`, at the current positions.
-fn listed_pairs(p: &Particles, sim: &Simulation) -> (Vec<f64>, Vec<f64>) {
+fn listed_pairs(sim: &Simulation) -> (Vec<f64>, Vec<f64>) {
+    let p = sim.particles();
     let mut state = sim.world.resource::<CoulombState>().clone();
     state.update(p);
     let list = &state.list;

@@ -63,12 +63,12 @@ fn electrostatics(c: &mut Criterion) {
     let (qq, r2) = listed_pairs(&coulomb);
     let mut s = vec![0.0; qq.len()];
     group.throughput(Throughput::Elements(qq.len() as u64));
-    group.bench_function("coulomb_divider_floor/1_thread", |b| {
+    group.bench_function("coulomb_divider_floor", |b| {
         b.iter(|| pair_coefficients(black_box(&qq), black_box(&r2), &mut s))
     });
     let (qq, r2) = (single(&qq), single(&r2));
     let mut s = vec![0.0f32; qq.len()];
-    group.bench_function("coulomb_divider_floor_f32/1_thread", |b| {
+    group.bench_function("coulomb_divider_floor_f32", |b| {
         b.iter(|| pair_coefficients(black_box(&qq), black_box(&r2), &mut s))
     });
     group.finish();

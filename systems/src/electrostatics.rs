@@ -58,9 +58,10 @@
 //! instructions' latencies) is longer than the machine can overlap with the next groups.
 //! Measured and not kept (2026-12-18, 1 thread, minimum per update against 224 us for this
 //! kernel): software pipelining, the coefficient of the next group computed before the forces
-//! of this one are applied (215 us at depth 2; 253 us at depth 3, register spills); the
-//! coefficient from the f32 square root and division plus one f64 Newton step (304 us: a
-//! longer chain); in a standalone prototype, the pair loop alone over rows of clusters of 4
+//! of this one are applied (215 us at depth 2; 253 us at depth 3, register spills); two passes
+//! per block of 16 groups, every coefficient first, then every force (296 us against 235 us,
+//! criterion `coulomb_update/1_threads`); the coefficient from the f32 square root and
+//! division plus one f64 Newton step (304 us: a longer chain); in a standalone prototype, the pair loop alone over rows of clusters of 4
 //! Morton-ordered slots loaded as whole vectors (1.67 x the pairs computed; 204 us,
 //! divider-bound) and the same with a divider-free inverse square root (262 us). Figures below
 //! marked `bed_coulomb_only` are minima of the development timing test that `coulomb_update`

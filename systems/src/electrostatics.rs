@@ -14,25 +14,24 @@
 //! ## Coulomb neighbour structure and kernel
 //!
 //! [`CoulombList`] is a half Verlet list over a cell grid of cell size r_c + skin, rebuilt when
-//! the largest displacement since the last build exceeds half the skin. At a build the
-//! particles are ordered by cell ("slots", `order[slot] = particle index`) so that the partners
-//! of a slot lie close to it in memory; each row lists the partner slots b > a within
-//! r_c + skin, ascending, and the rows are cut into `n / CHUNK` (rounded up) chunks of about
-//! equal cost, fixed by the list (independent of the thread count). At an update the positions
-//! and charges are gathered into slot order (one 32-byte record per slot), which also measures
-//! the displacements for the rebuild check; the pair loop runs over the chunks of rows, in
-//! parallel. Each chunk adds the force on its own rows and on their
-//! partners into a private window of slots `[chunk start, window_end)`; the force on slot s is
-//! then the sum, in chunk order, of the windows that hold it, done per chunk of slots as one
-//! contiguous run per window (in parallel), and the force on particle i that of its slot. (The
-//! earlier sum particle by particle jumped between windows with a branch per window: 18 us of a
-//! 241 us update on 1 thread, 7-10 us this way; test `bed_coulomb_only`, minimum over 3000
+//! the largest displacement since the last build exceeds half the skin. At a build the particles
+//! are ordered by cell ("slots", `order[slot] = particle index`) so that the partners of a slot lie
+//! close to it in memory; each row lists the partner slots b > a within r_c + skin, ascending, and
+//! the rows are cut into `n / CHUNK` (rounded up) chunks of about equal cost, fixed by the list
+//! (independent of the thread count). At an update the positions and charges are gathered into slot
+//! order (one 32-byte record per slot), which also measures the displacements for the rebuild
+//! check; the pair loop runs over the chunks of rows, in parallel. Each chunk adds the force on its
+//! own rows and on their partners into a private window of slots `[chunk start, window_end)`; the
+//! force on slot s is then the sum, in chunk order, of the windows that hold it, done per chunk of
+//! slots as one contiguous run per window (in parallel), and the force on particle i that of its
+//! slot. (The earlier sum particle by particle jumped between windows with a branch per window: 18
+//! us of a 241 us update on 1 thread, 7-10 us this way; test `bed_coulomb_only`, minimum over 3000
 //! updates. The gather and the final copy are serial loops: in parallel chunks the gather took
-//! 4.4-5.0 us on 1 thread and 4.4-8.8 us on 2, serial 3.7-4.4 us.) The force on row a from its own row is accumulated in L
-//! partial sums (pair k into lane k mod L) added in a fixed tree. Every sum therefore has a fixed
-//! order: results are bit-identical on any thread count, without atomics. Each pair's force is
-//! computed once and applied with opposite signs to the two particles, so Newton's third law
-//! holds exactly pair by pair.
+//! 4.4-5.0 us on 1 thread and 4.4-8.8 us on 2, serial 3.7-4.4 us.) The force on row a from its own
+//! row is accumulated in L partial sums (pair k into lane k mod L) added in a fixed tree. Every sum
+//! therefore has a fixed order: results are bit-identical on any thread count, without atomics.
+//! Each pair's force is computed once and applied with opposite signs to the two particles, so
+//! Newton's third law holds exactly pair by pair.
 //!
 //! The inner loop has no branch beyond the cut-off mask: the pair coefficient is
 //! `select(0 < r^2 < r_c^2, k_e q_a q_b / (r^2 sqrt(r^2)), 0)`, with the correctly rounded square
@@ -48,24 +47,23 @@
 //!
 //! ## What bounds the update
 //!
-//! The square root and the division alone, 4 pairs per AVX2 instruction from precomputed r^2,
-//! take 107-117 us for the 101 602 listed pairs of the reference bed on 1 thread (1.05-1.15 ns
-//! per pair, two runs of `cargo bench --bench electrostatics -- coulomb_divider_floor`,
-//! 2026-12-18; 38 us in f32): the divider's throughput, the floor of any f64 kernel with this
-//! coefficient. The whole update takes 227 us on 1 thread and 151 us on 2 (`-- coulomb_update`,
-//! the same day). The pair loop runs at about 2 x that floor because each group's chain
-//! (gather, r^2, square root, division, force, window update; about 65 cycles by the
-//! instructions' latencies) is longer than the machine can overlap with the next groups.
-//! Measured and not kept (2026-12-18, 1 thread, minimum per update against 224 us for this
-//! kernel): software pipelining, the coefficient of the next group computed before the forces
-//! of this one are applied (215 us at depth 2; 253 us at depth 3, register spills); two passes
-//! per block of 16 groups, every coefficient first, then every force (296 us against 235 us,
-//! criterion `coulomb_update/1_threads`); the coefficient from the f32 square root and
-//! division plus one f64 Newton step (304 us: a longer chain); in a standalone prototype, the pair loop alone over rows of clusters of 4
-//! Morton-ordered slots loaded as whole vectors (1.67 x the pairs computed; 204 us,
-//! divider-bound) and the same with a divider-free inverse square root (262 us). Figures below
-//! marked `bed_coulomb_only` are minima of the development timing test that `coulomb_update`
-//! replaced.
+//! The square root and the division alone, 4 pairs per AVX2 instruction from precomputed r^2, take
+//! 107-117 us for the 101 602 listed pairs of the reference bed on 1 thread (1.05-1.15 ns per pair,
+//! two runs of `cargo bench --bench electrostatics -- coulomb_divider_floor`, 2026-12-18; 38 us in
+//! f32): the divider's throughput, the floor of any f64 kernel with this coefficient. The whole
+//! update takes 227 us on 1 thread and 151 us on 2 (`-- coulomb_update`, the same day). The pair
+//! loop runs at about 2 x that floor because each group's chain (gather, r^2, square root,
+//! division, force, window update; about 65 cycles by the instructions' latencies) is longer than
+//! the machine can overlap with the next groups. Measured and not kept (2026-12-18, 1 thread,
+//! minimum per update against 224 us for this kernel): software pipelining, the coefficient of the
+//! next group computed before the forces of this one are applied (215 us at depth 2; 253 us at
+//! depth 3, register spills); two passes per block of 16 groups, every coefficient first, then
+//! every force (296 us against 235 us, criterion `coulomb_update/1_threads`); the coefficient from
+//! the f32 square root and division plus one f64 Newton step (304 us: a longer chain); in a
+//! standalone prototype, the pair loop alone over rows of clusters of 4 Morton-ordered slots loaded
+//! as whole vectors (1.67 x the pairs computed; 204 us, divider-bound) and the same with a
+//! divider-free inverse square root (262 us). Figures below marked `bed_coulomb_only` are minima of
+//! the development timing test that `coulomb_update` replaced.
 
 use crate::EPSILON_0;
 use crate::parallel::split_at_bounds;

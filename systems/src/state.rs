@@ -249,13 +249,14 @@ pub struct ContactStats {
     pub wall_collisions: u64,
 }
 
-/// Held forces: forces that a system recomputes every k DEM steps (multi-rate: Coulomb, image,
-/// gas drag) and that act on every step. Each such system holds its latest force here under its
-/// name ([`HeldForces::refresh`]) instead of adding it to [`Particles::force`] on every step; the
-/// integration pass adds their sum to the particle forces chunk by chunk inside its parallel
-/// loop. (One serial pass per system per step cost about 4 % of the chargeable step on 2
-/// threads: doubling the three passes slowed `chargeable_50` by 2.5 % on 1 thread, 3.6 % on 2.) A component system (see
-/// `components`) therefore sees in `Force` the forces added so far without the held ones.
+/// Held forces: forces that a system recomputes every k DEM steps (multi-rate: Coulomb, image, gas
+/// drag) and that act on every step. Each such system holds its latest force here under its name
+/// ([`HeldForces::refresh`]) instead of adding it to [`Particles::force`] on every step; the
+/// integration pass adds their sum to the particle forces chunk by chunk inside its parallel loop.
+/// (One serial pass per system per step cost about 4 % of the chargeable step on 2 threads:
+/// doubling the three passes slowed `chargeable_50` by 2.5 % on 1 thread, 3.6 % on 2.) A component
+/// system (see `components`) therefore sees in `Force` the forces added so far without the held
+/// ones.
 ///
 /// Derived state, not persisted: a source holds its force again when its entry does not match
 /// it in length (the first step, a restart, a renumbering, which clears every entry).

@@ -330,7 +330,7 @@ fn plane_and_space_kernels_agree_bit_for_bit_on_a_planar_bed() {
 fn factored_force_law_matches_the_hertz_mindlin_equations() {
     use triboflow::systems::DVec3;
     use triboflow::systems::contact::{
-        ContactCoefficients, ContactConstants, hertz_mindlin_force, tsuji_alpha,
+        ContactCoefficients, ContactConstants, Overlap, hertz_mindlin_force, tsuji_alpha,
     };
     let c = ContactCoefficients {
         e_star: E / (2.0 * (1.0 - NU * NU)),
@@ -344,7 +344,7 @@ fn factored_force_law_matches_the_hertz_mindlin_equations() {
     let v_c = DVec3::new(v_n, v_t, 0.0);
     let mut spring = DVec3::ZERO;
     let k = ContactConstants::new(&c, r_star, m_star);
-    let res = hertz_mindlin_force(&k, 0.5, delta, n, v_c, dt, &mut spring);
+    let res = hertz_mindlin_force(&k, 0.5, Overlap::new(delta), n, v_c, dt, &mut spring);
 
     let a = (r_star * delta).sqrt();
     let k_n = 4.0 / 3.0 * c.e_star * a;

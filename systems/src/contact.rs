@@ -13,7 +13,7 @@
 //! - contact area S = pi a^2 = pi R* delta, whose maximum per collision is kept for charging.
 
 use crate::neighbour::{NeighbourList, PairForce, PairHistory, row_pairs};
-use crate::parallel::{CHUNK, chunk_ranges, split_at_bounds};
+use crate::parallel::{CHUNK, chunk_ranges, split_at_bounds, thread_share};
 use crate::state::*;
 use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
@@ -438,6 +438,27 @@ pub struct ContactResult<V: ContactSpace> {
     pub area: f64,
 }
 
+/// An overlap delta \[m\] with the roots the force law needs: sqrt(delta) \[m^1/2\] and
+/// delta^(1/4) = sqrt(sqrt(delta)) \[m^1/4\].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Overlap {
+    pub delta: f64,
+    pub sqrt: f64,
+    pub fourth_root: f64,
+}
+
+impl Overlap {
+    #[inline(always)]
+    pub fn new(delta: f64) -> Self {
+        let sqrt = delta.sqrt();
+        Overlap {
+            delta,
+            sqrt,
+            fourth_root: sqrt.sqrt(),
+        }
+    }
+}
+
 /// Hertz + Mindlin force on body i of a touching pair (delta > 0) with constants `k`, n the unit
 /// vector from i to the contact, `v_c` the velocity of body j relative to body i at the contact
 /// point [m/s]. Updates the tangential spring in `spring`.
@@ -445,17 +466,21 @@ pub struct ContactResult<V: ContactSpace> {
 pub fn hertz_mindlin_force<V: ContactSpace>(
     k: &ContactConstants,
     tangential_damping_ratio: f64,
-    delta: f64,
+    overlap: Overlap,
     n: V,
     v_c: V,
     dt: f64,
     spring: &mut V,
 ) -> ContactResult<V> {
-    let s_delta = delta.sqrt();
+    let Overlap {
+        delta,
+        sqrt: s_delta,
+        fourth_root,
+    } = overlap;
     let k_n = k.normal * s_delta;
     let v_n = v_c.dot(n);
     let v_t = v_c - n * v_n;
-    let eta_n = k.damping * s_delta.sqrt();
+    let eta_n = k.damping * fourth_root;
     let f_n = k_n * delta - eta_n * v_n;
     let k_t = k.tangential * s_delta;
     let mut s = *spring - n * spring.dot(n) + v_t * (k_t * dt);
@@ -640,12 +665,127 @@ struct RowOutputs<'a> {
     tally: ChunkTally,
 }
 
+/// Pairs per block of [`contact_rows`].
+const BLOCK: usize = 64;
+
+/// The geometry of a block of up to [`BLOCK`] listed pairs (i, j), index b: separation
+/// d = x_j - x_i \[m\], |d|^2 \[m^2\], R_i + R_j \[m\], 1/|d| \[1/m\] and the overlap
+/// delta = R_i + R_j - |d| \[m\] with its square and fourth roots (NaN for pairs apart, which
+/// the force loop skips on |d|^2 >= (R_i + R_j)^2).
+struct BlockGeometry<V> {
+    d: [V; BLOCK],
+    dist2: [f64; BLOCK],
+    rsum: [f64; BLOCK],
+    inv_dist: [f64; BLOCK],
+    delta: [f64; BLOCK],
+    sqrt_delta: [f64; BLOCK],
+    fourth_root_delta: [f64; BLOCK],
+}
+
+/// One pair of a [`BlockGeometry`].
+struct PairGeometry<V> {
+    d: V,
+    dist2: f64,
+    rsum: f64,
+    inv_dist: f64,
+    overlap: Overlap,
+}
+
+impl<V: ContactSpace> Default for BlockGeometry<V> {
+    fn default() -> Self {
+        BlockGeometry {
+            d: [V::ZERO; BLOCK],
+            dist2: [0.0; BLOCK],
+            rsum: [0.0; BLOCK],
+            inv_dist: [0.0; BLOCK],
+            delta: [0.0; BLOCK],
+            sqrt_delta: [0.0; BLOCK],
+            fourth_root_delta: [0.0; BLOCK],
+        }
+    }
+}
+
+impl<V: ContactSpace> BlockGeometry<V> {
+    /// The geometry of the first `n` pairs of the last [`BlockGeometry::measure`], in order.
+    #[inline(always)]
+    fn pairs(&self, n: usize) -> impl Iterator<Item = PairGeometry<V>> + '_ {
+        let lengths = self.d[..n]
+            .iter()
+            .zip(&self.dist2[..n])
+            .zip(&self.rsum[..n]);
+        let roots = (self.inv_dist[..n].iter().zip(&self.delta[..n])).zip(
+            self.sqrt_delta[..n]
+                .iter()
+                .zip(&self.fourth_root_delta[..n]),
+        );
+        lengths.zip(roots).map(
+            |(((&d, &dist2), &rsum), ((&inv_dist, &delta), (&sqrt, &fourth_root)))| PairGeometry {
+                d,
+                dist2,
+                rsum,
+                inv_dist,
+                overlap: Overlap {
+                    delta,
+                    sqrt,
+                    fourth_root,
+                },
+            },
+        )
+    }
+
+    /// Measures the pairs `first[b]`, `second[b]` (indices checked as for [`contact_rows`]).
+    /// The roots are a separate loop over the block: without the gather it runs four pairs per
+    /// vector instruction, and the chain of three square roots of one pair (about 60 cycles
+    /// of latency) no longer holds up the force law of the next pairs. With the roots inside
+    /// the force loop, the `contacts` benchmark ran 2.5-5 % slower (median ratio of the rates in
+    /// four series of 8-24 interleaved runs of the two builds, 1 and 2 threads, 2026-12-18;
+    /// the results are bit-identical). Moving the rest of the force law into a loop of its own
+    /// as well (vectorised by the compiler too, the scatter onto the particles a third loop)
+    /// gained nothing more (median ratio 1.00-1.02): the packing of the pairs' vectors into
+    /// lanes and back cost what the lanes saved.
+    #[inline(always)]
+    fn measure(&mut self, p: &Bodies, first: &[u32], second: &[u32]) {
+        let n = first.len();
+        let pairs = first.iter().zip(second);
+        let out = self.d.iter_mut().zip(&mut self.dist2).zip(&mut self.rsum);
+        for ((&i, &j), ((d, dist2), rsum)) in pairs.zip(out) {
+            let (i, j) = (i as usize, j as usize);
+            // SAFETY: i < j < n for every listed pair, see `contact_rows`.
+            let (xi, xj, ri, rj) = unsafe {
+                (
+                    *p.position.get_unchecked(i),
+                    *p.position.get_unchecked(j),
+                    *p.radius.get_unchecked(i),
+                    *p.radius.get_unchecked(j),
+                )
+            };
+            *d = V::from_space(xj) - V::from_space(xi);
+            *dist2 = d.length_squared();
+            *rsum = ri + rj;
+        }
+        let inputs = self.dist2[..n].iter().zip(&self.rsum[..n]);
+        let roots = (self.inv_dist[..n].iter_mut().zip(&mut self.delta[..n])).zip(
+            self.sqrt_delta[..n]
+                .iter_mut()
+                .zip(&mut self.fourth_root_delta[..n]),
+        );
+        for ((&dist2, &rsum), ((inv_dist, delta), (sqrt, fourth_root))) in inputs.zip(roots) {
+            let dist = dist2.sqrt();
+            *inv_dist = 1.0 / dist;
+            *delta = rsum - dist;
+            *sqrt = delta.sqrt();
+            *fourth_root = sqrt.sqrt();
+        }
+    }
+}
+
 /// Pass 1 of [`hertz_mindlin`] on the listed pairs `pairs` (those whose first member is in the
 /// chunk), in list order, then its wall contacts among `near` (the chunk's candidate pairs).
 /// Each pair force goes straight to the force and torque of i, and so does minus it (same arm)
 /// to j when j is in the chunk; for j beyond it, the force waits in the pair's slot for pass 2.
 /// One flat loop over the chunk's pairs, not one per row: rows are short (about 2.4 pairs on
-/// the reference bed) and of varying length, so a loop per row mispredicts its exit.
+/// the reference bed) and of varying length, so a loop per row mispredicts its exit. The loop
+/// runs in blocks of [`BLOCK`] pairs, each first measured as a whole ([`BlockGeometry`]).
 ///
 /// The particle arrays are indexed without bounds checks (`get_unchecked`): the checks cost
 /// 24 of 357 instructions per particle-step on the reference bed (cachegrind). This is sound
@@ -665,67 +805,69 @@ fn contact_rows<V: ContactSpace>(
     let chunk_end = out.base + out.force.len();
     let force = &mut *out.force;
     let torque = &mut out.torque[..force.len()];
-    let members = inp.first[pairs.clone()]
-        .iter()
-        .zip(&inp.second[pairs.clone()]);
-    let slots = out.history.iter_mut().zip(out.pair_force.iter_mut());
     // SAFETY (every `get_unchecked*` below): the indices are in bounds, see the doc comment.
-    let (position, velocity) = (p.position, p.velocity);
-    let (angular_velocity, radius) = (p.angular_velocity, p.radius);
-    for (((&i, &j), (h, pair_force)), k) in members.zip(slots).zip(&inp.constants[pairs]) {
-        let (i, j) = (i as usize, j as usize);
-        debug_assert!(out.base <= i && i < j && j < position.len() && i < chunk_end);
-        let (xi, xj) = unsafe { (*position.get_unchecked(i), *position.get_unchecked(j)) };
-        let d = V::from_space(xj) - V::from_space(xi);
-        let dist2 = d.length_squared();
-        let (ri, rj) = unsafe { (*radius.get_unchecked(i), *radius.get_unchecked(j)) };
-        let rsum = ri + rj;
-        if dist2 >= rsum * rsum {
-            out.tally
-                .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
-            if j >= chunk_end {
-                *pair_force = PairForce::default();
+    let (velocity, angular_velocity, radius) = (p.velocity, p.angular_velocity, p.radius);
+    let mut geometry = BlockGeometry::<V>::default();
+    let blocks = inp.first[pairs.clone()]
+        .chunks(BLOCK)
+        .zip(inp.second[pairs.clone()].chunks(BLOCK))
+        .zip(out.history.chunks_mut(BLOCK))
+        .zip(out.pair_force.chunks_mut(BLOCK))
+        .zip(inp.constants[pairs].chunks(BLOCK));
+    for ((((first, second), history), pair_force), constants) in blocks {
+        geometry.measure(&p, first, second);
+        let members = first.iter().zip(second).zip(geometry.pairs(first.len()));
+        let slots = history.iter_mut().zip(pair_force.iter_mut());
+        for (((&i, &j), g), ((h, pair_force), k)) in members.zip(slots.zip(constants)) {
+            let (i, j) = (i as usize, j as usize);
+            debug_assert!(out.base <= i && i < j && j < p.position.len() && i < chunk_end);
+            if g.dist2 >= g.rsum * g.rsum {
+                out.tally
+                    .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
+                if j >= chunk_end {
+                    *pair_force = PairForce::default();
+                }
+                continue;
             }
-            continue;
-        }
-        let dist = dist2.sqrt();
-        let nrm = d * (1.0 / dist);
-        let (wi, wj, vi, vj) = unsafe {
-            (
-                *angular_velocity.get_unchecked(i),
-                *angular_velocity.get_unchecked(j),
-                *velocity.get_unchecked(i),
-                *velocity.get_unchecked(j),
-            )
-        };
-        let spin = V::spin_from_space(wi) * ri + V::spin_from_space(wj) * rj;
-        let v_c = V::from_space(vj) - V::from_space(vi) - V::spin_cross(spin, nrm);
-        let mut spring = V::from_space(h.tangential_force);
-        let res = hertz_mindlin_force(k, ratio, rsum - dist, nrm, v_c, inp.dt, &mut spring);
-        h.tangential_force = spring.to_space();
-        out.tally.touch(
-            h,
-            res.area,
-            i,
-            Partner::Particle(j as u32),
-            inp.record_gains,
-        );
-        let li = i - out.base;
-        unsafe {
-            res.force.add_to_space(force.get_unchecked_mut(li));
-            V::spin_add_to_space(res.arm * ri, torque.get_unchecked_mut(li));
-        }
-        if j < chunk_end {
-            let lj = j - out.base;
-            unsafe {
-                (-res.force).add_to_space(force.get_unchecked_mut(lj));
-                V::spin_add_to_space(res.arm * rj, torque.get_unchecked_mut(lj));
-            }
-        } else {
-            *pair_force = PairForce {
-                force: res.force.to_space(),
-                arm: V::spin_to_space(res.arm),
+            let nrm = g.d * g.inv_dist;
+            let (ri, rj) = unsafe { (*radius.get_unchecked(i), *radius.get_unchecked(j)) };
+            let (wi, wj, vi, vj) = unsafe {
+                (
+                    *angular_velocity.get_unchecked(i),
+                    *angular_velocity.get_unchecked(j),
+                    *velocity.get_unchecked(i),
+                    *velocity.get_unchecked(j),
+                )
             };
+            let spin = V::spin_from_space(wi) * ri + V::spin_from_space(wj) * rj;
+            let v_c = V::from_space(vj) - V::from_space(vi) - V::spin_cross(spin, nrm);
+            let mut spring = V::from_space(h.tangential_force);
+            let res = hertz_mindlin_force(k, ratio, g.overlap, nrm, v_c, inp.dt, &mut spring);
+            h.tangential_force = spring.to_space();
+            out.tally.touch(
+                h,
+                res.area,
+                i,
+                Partner::Particle(j as u32),
+                inp.record_gains,
+            );
+            let li = i - out.base;
+            unsafe {
+                res.force.add_to_space(force.get_unchecked_mut(li));
+                V::spin_add_to_space(res.arm * ri, torque.get_unchecked_mut(li));
+            }
+            if j < chunk_end {
+                let lj = j - out.base;
+                unsafe {
+                    (-res.force).add_to_space(force.get_unchecked_mut(lj));
+                    V::spin_add_to_space(res.arm * rj, torque.get_unchecked_mut(lj));
+                }
+            } else {
+                *pair_force = PairForce {
+                    force: res.force.to_space(),
+                    arm: V::spin_to_space(res.arm),
+                };
+            }
         }
     }
     for (i, w, k) in near {
@@ -743,7 +885,7 @@ fn contact_rows<V: ContactSpace>(
         let spin_i = V::spin_from_space(p.angular_velocity[i]) * ri;
         let v_c = -(V::from_space(p.velocity[i]) + V::spin_cross(spin_i, nrm));
         let mut spring = V::from_space(h.tangential_force);
-        let res = hertz_mindlin_force(k, ratio, delta, nrm, v_c, inp.dt, &mut spring);
+        let res = hertz_mindlin_force(k, ratio, Overlap::new(delta), nrm, v_c, inp.dt, &mut spring);
         h.tangential_force = spring.to_space();
         out.tally
             .touch(h, res.area, i, Partner::Wall(w as u16), inp.record_gains);
@@ -811,6 +953,7 @@ fn contact_forces<V: ContactSpace>(
         .zip(pair_bounds.windows(2).zip(near_bounds.windows(2)))
         .collect::<Vec<_>>()
         .into_par_iter()
+        .with_min_len(thread_share(particle_bounds.len() - 1))
         .map(
             |((((((history, pair_force), force), torque), wall_history), rows), (pairs, nb))| {
                 let mut out = RowOutputs {
@@ -898,11 +1041,13 @@ pub fn complete_contact_forces(list: &mut NeighbourList, p: &mut Particles, plan
     if !list.cross_chunk_pending {
         return;
     }
+    let share = thread_share(p.len().div_ceil(CHUNK));
     let (force, torque) = (&mut p.force, &mut p.torque);
     force
         .par_chunks_mut(CHUNK)
         .zip(torque.par_chunks_mut(CHUNK))
         .enumerate()
+        .with_min_len(share)
         .for_each(|(c, (force, torque))| {
             add_cross_chunk_forces(list, &p.radius, planar, c * CHUNK, force, torque)
         });

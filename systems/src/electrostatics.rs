@@ -66,7 +66,7 @@
 //! the development timing test that `coulomb_update` replaced.
 
 use crate::EPSILON_0;
-use crate::parallel::split_at_bounds;
+use crate::parallel::{split_at_bounds, thread_share};
 use crate::renumber::Permutation;
 use crate::state::{Clock, HeldForces, Particles, Walls};
 use bevy_ecs::prelude::*;
@@ -534,6 +534,7 @@ fn pair_forces(
         .windows
         .par_iter_mut()
         .enumerate()
+        .with_min_len(thread_share(chunks))
         .for_each(|(c, window)| {
             let (start, end) = (bounds[c] as usize, bounds[c + 1] as usize);
             window.clear();
@@ -552,6 +553,7 @@ fn pair_forces(
     split_at_bounds(&mut scratch.by_slot, &slot_bounds)
         .into_par_iter()
         .enumerate()
+        .with_min_len(thread_share(chunks))
         .for_each(|(d, sum)| {
             let start = slot_bounds[d];
             sum.fill(Quad::default());
@@ -1014,6 +1016,7 @@ impl ImageState {
         self.force
             .par_chunks_mut(CHUNK)
             .enumerate()
+            .with_min_len(thread_share(n.div_ceil(CHUNK)))
             .for_each(|(c, out)| {
                 for (k, f) in out.iter_mut().enumerate() {
                     let i = c * CHUNK + k;

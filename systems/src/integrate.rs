@@ -16,7 +16,7 @@
 
 use crate::contact::add_cross_chunk_forces;
 use crate::neighbour::NeighbourList;
-use crate::parallel::CHUNK;
+use crate::parallel::{CHUNK, thread_share};
 use crate::state::{Clock, Column, Gravity, HeldForces, Particles};
 use bevy_ecs::prelude::*;
 use bevy_ecs::system::SystemChangeTick;
@@ -55,6 +55,7 @@ pub fn leapfrog(
         .zip(p.inv_mass.par_chunks(CHUNK))
         .zip(p.inv_inertia.par_chunks(CHUNK))
         .enumerate()
+        .with_min_len(thread_share(n.div_ceil(CHUNK)))
         .map(|(c, ((((((x, v), w), f), t), inv_m), inv_i))| {
             let start = c * CHUNK;
             if let Some(l) = list_ref {

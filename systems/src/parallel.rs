@@ -1,6 +1,14 @@
 //! Fixed-chunk parallelism. Work is split into chunks whose boundaries depend only on the
 //! problem size (never on the thread count), and per-chunk results are combined in chunk order,
 //! so a run is bit-identical on 1 and on N threads.
+//!
+//! The loops of a step give each thread one contiguous run of chunks ([`thread_share`]), the same
+//! in every loop, rather than letting rayon's work stealing hand chunks out: the particles a
+//! thread moves in the integration pass are then those whose contact forces it computed, and
+//! their data stays in its core's cache. On this machine a cache line passing between the two
+//! vCPUs takes about 250 ns at times (docs/PERFORMANCE.md, "Thread scaling"); the `contacts`
+//! benchmark on 2 threads ran 10-16 % faster in such periods and 0-7 % faster in others
+//! (interleaved runs against work stealing, 2026-12-18).
 
 use rayon::prelude::*;
 use std::ops::Range;
@@ -21,7 +29,9 @@ where
     T: Send,
     F: Fn(Range<usize>) -> T + Sync + Send,
 {
-    chunk_ranges(n).into_par_iter().map(f).collect()
+    let chunks = chunk_ranges(n);
+    let share = thread_share(chunks.len());
+    chunks.into_par_iter().with_min_len(share).map(f).collect()
 }
 
 /// Splits `slice` into consecutive pieces at the ascending offsets `bounds` (first 0, last
@@ -52,4 +62,11 @@ where
     map_chunks(n, |r| r.map(&f).fold(0.0, f64::max))
         .into_iter()
         .fold(0.0, f64::max)
+}
+
+/// The least number of chunks a thread takes from a parallel loop over `chunks` chunks: an
+/// equal share, so that each thread of the pool works one contiguous run of chunks, the same
+/// in every loop of every step (the thread that runs the step takes the first run).
+pub fn thread_share(chunks: usize) -> usize {
+    chunks.div_ceil(rayon::current_num_threads()).max(1)
 }

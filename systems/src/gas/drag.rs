@@ -21,7 +21,7 @@
 //! added to the particles on every DEM step until the next gas step.
 
 use super::field::{GasField, Nodes};
-use crate::parallel::CHUNK;
+use crate::parallel::{CHUNK, thread_share};
 use crate::state::{HeldForces, Particles};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -147,6 +147,7 @@ fn drag_coefficients_k<const K: usize>(
         .beta
         .par_chunks_mut(CHUNK)
         .enumerate()
+        .with_min_len(thread_share(p.len().div_ceil(CHUNK)))
         .map(|(c, betas)| {
             let mut buf: [Vec<f64>; 3] = Default::default();
             if two_way {
@@ -243,6 +244,7 @@ fn particle_forces_k<const K: usize>(
         .zip(pressure.par_chunks_mut(CHUNK))
         .zip(total.par_chunks_mut(CHUNK))
         .enumerate()
+        .with_min_len(thread_share(p.len().div_ceil(CHUNK)))
         .for_each(|(c, ((fd, fp), ft))| {
             for k in 0..fd.len() {
                 let i = c * CHUNK + k;

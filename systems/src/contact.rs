@@ -448,6 +448,7 @@ pub struct Overlap {
 }
 
 impl Overlap {
+    /// The overlap `delta` \[m\] with its roots.
     #[inline(always)]
     pub fn new(delta: f64) -> Self {
         let sqrt = delta.sqrt();

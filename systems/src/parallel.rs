@@ -64,9 +64,51 @@ where
         .fold(0.0, f64::max)
 }
 
-/// The least number of chunks a thread takes from a parallel loop over `chunks` chunks: an
-/// equal share, so that each thread of the pool works one contiguous run of chunks, the same
-/// in every loop of every step (the thread that runs the step takes the first run).
+/// The least number of chunks a rayon job takes from a parallel loop over `chunks` chunks
+/// (`with_min_len`). Rayon halves a loop while each half keeps at least this many, so the loop
+/// becomes P contiguous runs, P the thread count rounded up to a power of two (fewer when there
+/// are fewer chunks): on 2 threads each thread works one half, the same in every loop of every
+/// step (normally the thread that runs the step takes the first).
 pub fn thread_share(chunks: usize) -> usize {
-    chunks.div_ceil(rayon::current_num_threads()).max(1)
+    split_share(chunks, rayon::current_num_threads())
+}
+
+/// [`thread_share`] for `threads` threads.
+fn split_share(chunks: usize, threads: usize) -> usize {
+    (chunks / threads.next_power_of_two()).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_share;
+
+    /// The number of runs rayon makes of `len` chunks with minimum length `min`: it halves a run
+    /// (`len / 2` and the rest) while `len / 2 >= min`.
+    fn runs(len: usize, min: usize) -> usize {
+        if len / 2 >= min {
+            runs(len / 2, min) + runs(len - len / 2, min)
+        } else {
+            1
+        }
+    }
+
+    /// Every thread gets work: a loop is cut into at least as many runs as there are threads (or
+    /// chunks), and on 2 threads into exactly two from 4 chunks on (3 become 1 + 2, the 2 split
+    /// again). (A share of chunks.div_ceil(threads) left odd chunk counts, 3 for the quick
+    /// start's 600 particles, in one run on one thread.)
+    #[test]
+    fn every_thread_gets_a_run() {
+        for threads in 1..=8 {
+            for chunks in 1..=200 {
+                let n = runs(chunks, split_share(chunks, threads));
+                assert!(
+                    n >= threads.min(chunks),
+                    "{chunks} chunks, {threads} threads: {n} runs"
+                );
+                if threads == 2 && chunks >= 4 {
+                    assert_eq!(n, 2, "{chunks} chunks on 2 threads");
+                }
+            }
+        }
+    }
 }

@@ -738,9 +738,9 @@ impl<V: ContactSpace> BlockGeometry<V> {
     /// The roots are a separate loop over the block: without the gather it runs four pairs per
     /// vector instruction, and the chain of three square roots of one pair (about 60 cycles
     /// of latency) no longer holds up the force law of the next pairs. With the roots inside
-    /// the force loop, the `contacts` benchmark ran 2.5-5 % slower (median ratio of the rates in
-    /// four series of 8-24 interleaved runs of the two builds, 1 and 2 threads, 2026-12-18;
-    /// the results are bit-identical). Moving the rest of the force law into a loop of its own
+    /// the force loop, the `contacts` benchmark ran 1-5 % slower (medians of the rate ratios
+    /// 1.013-1.048 in five series of 8-24 interleaved runs of the two builds, 1 and 2 threads,
+    /// 2026-12-18; the results are bit-identical). Moving the rest of the force law into a loop of its own
     /// as well (vectorised by the compiler too, the scatter onto the particles a third loop)
     /// gained nothing more (median ratio 1.00-1.02): the packing of the pairs' vectors into
     /// lanes and back cost what the lanes saved.
@@ -773,9 +773,8 @@ impl<V: ContactSpace> BlockGeometry<V> {
         for ((&dist2, &rsum), ((inv_dist, delta), (sqrt, fourth_root))) in inputs.zip(roots) {
             let dist = dist2.sqrt();
             *inv_dist = 1.0 / dist;
-            *delta = rsum - dist;
-            *sqrt = delta.sqrt();
-            *fourth_root = sqrt.sqrt();
+            let overlap = Overlap::new(rsum - dist);
+            (*delta, *sqrt, *fourth_root) = (overlap.delta, overlap.sqrt, overlap.fourth_root);
         }
     }
 }

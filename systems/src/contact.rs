@@ -736,8 +736,8 @@ impl<V: ContactSpace> BlockGeometry<V> {
 
     /// Measures the pairs `first[b]`, `second[b]` (indices checked as for [`contact_rows`]).
     /// The roots are a separate loop over the block: without the gather it runs four pairs per
-    /// vector instruction, and the chain of three square roots of one pair (about 60 cycles
-    /// of latency) no longer holds up the force law of the next pairs. With the roots inside
+    /// vector instruction, and the chain of three dependent square roots of one pair no longer
+    /// holds up the force law of the next pairs. With the roots inside
     /// the force loop, the `contacts` benchmark ran 1-5 % slower (medians of the rate ratios
     /// 1.013-1.048 in five series of 8-24 interleaved runs of the two builds, 1 and 2 threads,
     /// 2026-12-18; the results are bit-identical). Moving the rest of the force law into a loop of its own

@@ -6,7 +6,9 @@
 //!   runs on one step in 67);
 //! - `dem_only_step`: the same scenario without `porosity`, `di_felice_drag`, `gas`;
 //! - `gas_step`: one gas step alone (porosity, drag coefficients, sub-steps, particle forces);
-//! - `apply_held_forces`: what every DEM step adds (the held gas forces).
+//! - `apply_held_forces`: what every DEM step adds (the held gas forces);
+//! - `advance`: one acoustic sub-step of the gas alone (serial; three per gas step here);
+//! - `wave_factor`: the acoustic bound of the porosity field (serial; once per gas step).
 //!
 //! Gas share of a coupled step = 1 - `dem_only_step` / `coupled_step`
 //! (~ (`gas_step`/67 + `apply_held_forces`) / `coupled_step`).
@@ -17,8 +19,8 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::path::Path;
 use triboflow::scenario::Scenario;
 use triboflow::systems::gas::{
-    DiFeliceParams, GasField, GasParams, GasParticleForces, PorosityParams, coupled_gas_step,
-    update_porosity,
+    DiFeliceParams, GasField, GasParams, GasParticleForces, PorosityParams, advance,
+    coupled_gas_step, solver::wave_factor, update_porosity,
 };
 use triboflow::systems::state::{Gravity, Particles};
 use triboflow::{Registry, Simulation};
@@ -107,6 +109,14 @@ fn gas_step(c: &mut Criterion) {
             })
         });
     }
+    let mut field = coupled.world.resource::<GasField>().clone();
+    let params = coupled.world.resource::<GasParams>().clone();
+    let g = coupled.world.resource::<Gravity>().0;
+    let dt = field.dt / field.substeps_used as f64;
+    group.bench_function("advance", |b| {
+        b.iter(|| advance(&mut field, params.side_walls, g, params.inlet_velocity, dt))
+    });
+    group.bench_function("wave_factor", |b| b.iter(|| wave_factor(&field)));
     group.finish();
 }
 

@@ -25,6 +25,15 @@ use serde::{Deserialize, Serialize};
 /// Molar gas constant R [J/(mol K)].
 pub const GAS_CONSTANT: f64 = 8.314_462_618;
 
+/// The nodes of an array of `dims` (x fastest) as (index, (i, j, k)) in index order.
+#[inline(always)]
+fn index_order(dims: [usize; 3]) -> impl Iterator<Item = (usize, [usize; 3])> {
+    let [nx, ny, nz] = dims;
+    (0..nz)
+        .flat_map(move |k| (0..ny).flat_map(move |j| (0..nx).map(move |i| [i, j, k])))
+        .enumerate()
+}
+
 /// The uniform gas grid.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GasGrid {
@@ -223,12 +232,32 @@ impl GasGrid {
         ]
     }
 
+    /// Every cell's (index, (i, j, k)) in index order, without the integer divisions of
+    /// [`GasGrid::coords`] (the serial gas loops visit every cell each sub-step).
+    #[inline(always)]
+    pub fn cells_ijk(&self) -> impl Iterator<Item = (usize, [usize; 3])> + use<> {
+        index_order(self.n)
+    }
+
+    /// Every face of axis a as (index, (i, j, k)) in index order (see [`GasGrid::cells_ijk`]).
+    #[inline(always)]
+    pub fn faces_ijk(&self, a: usize) -> impl Iterator<Item = (usize, [usize; 3])> + use<> {
+        index_order(self.face_dims(a))
+    }
+
     /// Face counts of axis a: n with n_a + 1.
     #[inline(always)]
     pub fn face_dims(&self, a: usize) -> [usize; 3] {
         let mut d = self.n;
         d[a] += 1;
         d
+    }
+
+    /// Index step between neighbouring faces of axis a along a.
+    #[inline(always)]
+    pub fn face_stride(&self, a: usize) -> usize {
+        let d = self.face_dims(a);
+        [1, d[0], d[0] * d[1]][a]
     }
 
     pub fn faces(&self, a: usize) -> usize {

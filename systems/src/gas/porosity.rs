@@ -158,13 +158,11 @@ pub fn update_porosity(field: &mut GasField, p: &Particles, params: &PorosityPar
         if solid.faces[a].is_empty() {
             continue;
         }
-        let d = grid.face_dims(a);
-        for (f, (eps_f, amount)) in field.face_porosity[a]
-            .iter_mut()
-            .zip(&solid.faces[a])
-            .enumerate()
+        for ((_, ijk), (eps_f, amount)) in grid
+            .faces_ijk(a)
+            .zip(field.face_porosity[a].iter_mut().zip(&solid.faces[a]))
         {
-            let along = [f % d[0], (f / d[0]) % d[1], f / (d[0] * d[1])][a];
+            let along = ijk[a];
             *eps_f = per_volume(*amount, grid.face_volume(a, along)).max(params.min_porosity);
         }
     }

@@ -257,6 +257,23 @@ pub fn initialize(f: &mut GasField, g: DVec3, v_in: f64) {
     f.initialized = true;
 }
 
+/// Calls `$axis_fn::<A>(args)` for every active axis A in order: the face loops are generic over
+/// their axis, so that the index arithmetic along it (`c[A]`, the neighbours at +-1 along A) is
+/// fixed at compile time instead of computed on arrays indexed at run time (the serial gas loops
+/// run on every face of every acoustic sub-step).
+macro_rules! for_each_active_axis {
+    ($grid:expr, $axis_fn:ident($($arg:expr),*)) => {
+        let grid: super::field::GasGrid = $grid;
+        for a in (0..3).filter(|&a| grid.active(a)) {
+            match a {
+                0 => $axis_fn::<0>($($arg),*),
+                1 => $axis_fn::<1>($($arg),*),
+                _ => $axis_fn::<2>($($arg),*),
+            }
+        }
+    };
+}
+
 /// Whether face index `i` along axis a has a prescribed velocity (walls, inlet) rather than a
 /// solved one (interior faces, the outlet).
 #[inline(always)]
@@ -274,31 +291,31 @@ pub fn update_pressure_gradient(f: &mut GasField, g: DVec3) {
 /// Pressure gradient on the solved faces from the cell pressures (the outlet against p0 half a
 /// cell away) [Pa/m].
 pub fn solved_pressure_gradient(f: &mut GasField) {
+    for_each_active_axis!(f.grid, solved_pressure_gradient_along(f));
+}
+
+/// [`solved_pressure_gradient`] on the faces of axis A.
+fn solved_pressure_gradient_along<const A: usize>(f: &mut GasField) {
     let grid = f.grid;
     let p0 = f.gas.outlet_pressure;
-    for a in 0..3 {
-        if !grid.active(a) {
-            continue;
-        }
-        let d = grid.face_dims(a);
-        let inv_h = grid.inv_h[a];
-        for k in 0..d[2] {
-            for j in 0..d[1] {
-                for i in 0..d[0] {
-                    let c = [i, j, k];
-                    if prescribed(&grid, a, c[a]) {
-                        continue;
-                    }
-                    let mut cl = c;
-                    cl[a] -= 1;
-                    let l = grid.cell(cl[0], cl[1], cl[2]);
-                    let dp = if c[a] == grid.n[a] {
-                        2.0 * (p0 - f.pressure[l])
-                    } else {
-                        f.pressure[grid.cell(i, j, k)] - f.pressure[l]
-                    };
-                    f.pressure_gradient[a][grid.face(a, c)] = dp * inv_h;
+    let d = grid.face_dims(A);
+    let inv_h = grid.inv_h[A];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let c = [i, j, k];
+                if prescribed(&grid, A, c[A]) {
+                    continue;
                 }
+                let mut cl = c;
+                cl[A] -= 1;
+                let l = grid.cell(cl[0], cl[1], cl[2]);
+                let dp = if c[A] == grid.n[A] {
+                    2.0 * (p0 - f.pressure[l])
+                } else {
+                    f.pressure[grid.cell(i, j, k)] - f.pressure[l]
+                };
+                f.pressure_gradient[A][grid.face(A, c)] = dp * inv_h;
             }
         }
     }
@@ -308,30 +325,30 @@ pub fn solved_pressure_gradient(f: &mut GasField) {
 /// their half-cell control volume, eps_f dp/dx_a V_f = S_f + m_f g_a V_f, i.e.
 /// dp/dx_a = S_f/(eps_f V_f) + rho g_a (the gas there carries the drag of its particles) [Pa/m].
 pub fn prescribed_pressure_gradient(f: &mut GasField, g: DVec3) {
+    for_each_active_axis!(f.grid, prescribed_pressure_gradient_along(f, g));
+}
+
+/// [`prescribed_pressure_gradient`] on the faces of axis A.
+fn prescribed_pressure_gradient_along<const A: usize>(f: &mut GasField, g: DVec3) {
     let grid = f.grid;
     let half_volume = 0.5 * grid.volume();
-    for a in 0..3 {
-        if !grid.active(a) {
-            continue;
-        }
-        let d = grid.face_dims(a);
-        for k in 0..d[2] {
-            for j in 0..d[1] {
-                for i in 0..d[0] {
-                    let c = [i, j, k];
-                    if !prescribed(&grid, a, c[a]) {
-                        continue;
-                    }
-                    let face = grid.face(a, c);
-                    let mut cc = c;
-                    if c[a] == grid.n[a] {
-                        cc[a] -= 1;
-                    }
-                    let rho = f.density[grid.cell(cc[0], cc[1], cc[2])];
-                    f.pressure_gradient[a][face] = f.momentum_source[a][face]
-                        / (f.face_porosity[a][face] * half_volume)
-                        + rho * g[a];
+    let d = grid.face_dims(A);
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let c = [i, j, k];
+                if !prescribed(&grid, A, c[A]) {
+                    continue;
                 }
+                let face = grid.face(A, c);
+                let mut cc = c;
+                if c[A] == grid.n[A] {
+                    cc[A] -= 1;
+                }
+                let rho = f.density[grid.cell(cc[0], cc[1], cc[2])];
+                f.pressure_gradient[A][face] = f.momentum_source[A][face]
+                    / (f.face_porosity[A][face] * half_volume)
+                    + rho * g[A];
             }
         }
     }
@@ -348,28 +365,27 @@ pub fn wave_factor(f: &GasField) -> f64 {
             .filter(|&a| grid.active(a))
             .map(|a| grid.inv_h[a] * grid.inv_h[a])
             .sum::<f64>();
-    let mut worst: f64 = 0.0;
-    for c in 0..grid.cells() {
-        let ijk = grid.coords(c);
-        let mut sum = 0.0;
-        for a in 0..3 {
-            if !grid.active(a) {
-                continue;
-            }
-            let h2 = grid.inv_h[a] * grid.inv_h[a];
-            let mut hi = ijk;
-            hi[a] += 1;
-            for (face_c, along) in [(ijk, ijk[a]), (hi, hi[a])] {
+    // Per axis, the term of each free face, 2 w eps_f / h_a^2 (w = 2 on the outlet), added to
+    // the cell's sum in the order lower face, upper face, axis by axis.
+    let mut sum = vec![0.0; grid.cells()];
+    for a in (0..3).filter(|&a| grid.active(a)) {
+        let h2 = grid.inv_h[a] * grid.inv_h[a];
+        let eps = &f.face_porosity[a];
+        let stride = grid.face_stride(a);
+        for (c, ijk) in grid.cells_ijk() {
+            let lo = grid.face(a, ijk);
+            for (face, along) in [(lo, ijk[a]), (lo + stride, ijk[a] + 1)] {
                 if prescribed(&grid, a, along) {
                     continue;
                 }
                 let weight = if along == grid.n[a] { 2.0 } else { 1.0 };
-                sum += 2.0 * weight * f.face_porosity[a][grid.face(a, face_c)] * h2;
+                sum[c] += 2.0 * weight * eps[face] * h2;
             }
         }
-        worst = worst.max(sum / (f.porosity[c] * norm));
     }
-    worst
+    sum.iter()
+        .zip(&f.porosity)
+        .fold(0.0, |worst: f64, (s, eps)| worst.max(s / (eps * norm)))
 }
 
 /// One acoustic step of length `dt` with superficial inlet velocity `v_in` and gravity `g` (see
@@ -379,11 +395,9 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
     let grid = f.grid;
     let n = grid.n;
     let nc = grid.cells();
-    let vol = grid.volume();
     let c2 = f.gas.sound_speed_squared();
     let p0 = f.gas.outlet_pressure;
     let rho0 = p0 / c2;
-    let mu = f.gas.viscosity;
     let wall_ghost = match walls {
         SideWalls::NoSlip => -1.0,
         SideWalls::FreeSlip => 1.0,
@@ -409,150 +423,33 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
 
     // Cell-centred velocity per axis (the transverse velocity of the convection term).
     let mut centre = [vec![0.0; nc], vec![0.0; nc], vec![0.0; nc]];
-    for b in 0..3 {
+    for (b, centre_b) in centre.iter_mut().enumerate() {
         if !grid.active(b) {
             continue;
         }
-        let d = grid.face_dims(b);
-        let stride = [1, d[0], d[0] * d[1]][b];
-        for (c, uc) in centre[b].iter_mut().enumerate() {
-            let fc = grid.face(b, grid.coords(c));
+        let stride = grid.face_stride(b);
+        for ((_, ijk), uc) in grid.cells_ijk().zip(centre_b.iter_mut()) {
+            let fc = grid.face(b, ijk);
             *uc = 0.5 * (f.velocity[b][fc] + f.velocity[b][fc + stride]);
         }
     }
 
     // 1 + 2: momentum predictor with the old pressure, then the implicit drag, on the solved faces;
     // the drag source of the prescribed faces.
+    let sub_step = SubStep { dt, g, wall_ghost };
     let mut umax: f64 = 0.0;
-    for a in 0..3 {
-        if !grid.active(a) {
-            continue;
-        }
-        let d = grid.face_dims(a);
-        let stride = [1, d[0], d[0] * d[1]];
-        let mut new_u = f.velocity[a].clone();
-        let (ua, beta, bv, eps) = (
-            &f.velocity[a],
-            &f.drag_coefficient[a],
-            &f.drag_particle_momentum[a],
-            &f.face_porosity[a],
-        );
-        let source = &mut f.momentum_source[a];
-        for k in 0..d[2] {
-            for j in 0..d[1] {
-                for i in 0..d[0] {
-                    let c = [i, j, k];
-                    let face = grid.face(a, c);
-                    if prescribed(&grid, a, c[a]) {
-                        source[face] = -(beta[face] * ua[face] - bv[face]);
-                        continue;
-                    }
-                    let mut cl = c;
-                    cl[a] -= 1;
-                    let l = grid.cell(cl[0], cl[1], cl[2]);
-                    let top = c[a] == n[a];
-                    let r = if top { l } else { grid.cell(i, j, k) };
-                    let rho_f = if top {
-                        f.density[l]
-                    } else {
-                        0.5 * (f.density[l] + f.density[r])
-                    };
-                    let dp_dx = f.pressure_gradient[a][face];
-                    let u = ua[face];
-                    let u_lo = ua[face - stride[a]];
-                    let u_hi = if top { u } else { ua[face + stride[a]] };
-                    let inv_h = grid.inv_h[a];
-                    let mut lap = (u_hi - 2.0 * u + u_lo) * inv_h * inv_h;
-                    let mut conv = u * if u > 0.0 { u - u_lo } else { u_hi - u } * inv_h;
-                    for b in 0..3 {
-                        if b == a || !grid.active(b) {
-                            continue;
-                        }
-                        let (ghost_lo, ghost_hi) = if b == 1 {
-                            (-u, u)
-                        } else {
-                            (wall_ghost * u, wall_ghost * u)
-                        };
-                        let u_m = if c[b] > 0 {
-                            ua[face - stride[b]]
-                        } else {
-                            ghost_lo
-                        };
-                        let u_p = if c[b] + 1 < n[b] {
-                            ua[face + stride[b]]
-                        } else {
-                            ghost_hi
-                        };
-                        let inv_hb = grid.inv_h[b];
-                        lap += (u_p - 2.0 * u + u_m) * inv_hb * inv_hb;
-                        let ub = 0.5 * (centre[b][l] + centre[b][r]);
-                        conv += ub * if ub > 0.0 { u - u_m } else { u_p - u } * inv_hb;
-                    }
-                    // eps cancels in -eps grad p / (eps rho) and eps mu lap u / (eps rho).
-                    let accel = -dp_dx / rho_f + g[a] + mu * lap / rho_f - conv;
-                    let u_star = u + dt * accel;
-                    // Gas mass of the face control volume (the outlet's is the upper half cell).
-                    let inertia = eps[face] * rho_f * if top { 0.5 * vol } else { vol };
-                    let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
-                    source[face] = -(beta[face] * u_new - bv[face]);
-                    new_u[face] = u_new;
-                    umax = umax.max(u_new.abs());
-                }
-            }
-        }
-        f.velocity[a] = new_u;
-    }
+    for_each_active_axis!(grid, momentum_along(f, &centre, &sub_step, &mut umax));
 
     // 3: continuity with the new velocity, mass flux per unit area G = eps_f rho_up u.
     let mut dm = vec![0.0; nc];
-    let (mut inflow, mut outflow) = (0.0, 0.0);
-    for a in 0..3 {
-        if !grid.active(a) {
-            continue;
-        }
-        let d = grid.face_dims(a);
-        let inv_h = grid.inv_h[a];
-        // Walls (x, z ends) carry no flux: only the interior faces and the y ends.
-        let range = |b: usize| {
-            if b == a {
-                if a == 1 { 0..n[a] + 1 } else { 1..n[a] }
-            } else {
-                0..d[b]
-            }
-        };
-        for k in range(2) {
-            for j in range(1) {
-                for i in range(0) {
-                    let c = [i, j, k];
-                    let face = grid.face(a, c);
-                    let u = f.velocity[a][face];
-                    let eps = f.face_porosity[a][face];
-                    if c[a] == 0 {
-                        let r = grid.cell(i, j, k);
-                        let g_in = f.density[r] * v_in;
-                        inflow += g_in;
-                        dm[r] += g_in * inv_h;
-                        continue;
-                    }
-                    let mut cl = c;
-                    cl[a] -= 1;
-                    let l = grid.cell(cl[0], cl[1], cl[2]);
-                    if c[a] == n[a] {
-                        let rho_up = if u >= 0.0 { f.density[l] } else { rho0 };
-                        let g_out = eps * rho_up * u;
-                        outflow += g_out;
-                        dm[l] -= g_out * inv_h;
-                        continue;
-                    }
-                    let r = grid.cell(i, j, k);
-                    let rho_up = if u >= 0.0 { f.density[l] } else { f.density[r] };
-                    let flux = eps * rho_up * u * inv_h;
-                    dm[l] -= flux;
-                    dm[r] += flux;
-                }
-            }
-        }
-    }
+    let mut flow = BoundaryFlow {
+        v_in,
+        rho0,
+        inflow: 0.0,
+        outflow: 0.0,
+    };
+    for_each_active_axis!(grid, continuity_along(f, &mut dm, &mut flow));
+    let (inflow, outflow) = (flow.inflow, flow.outflow);
     let area_y = grid.area(1);
     f.mass_in += dt * area_y * inflow;
     f.mass_out += dt * area_y * outflow;
@@ -569,4 +466,158 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
     f.courant = dt * (c2.sqrt() + umax) * inverse_length(&grid);
     f.steps += 1;
     f.time += dt;
+}
+
+/// Time step, gravity and tangential wall ghost factor of one acoustic sub-step.
+struct SubStep {
+    dt: f64,
+    g: DVec3,
+    wall_ghost: f64,
+}
+
+/// Steps 1 + 2 of [`advance`] on the faces of axis A (`centre`: the cell-centred velocity per
+/// axis): the new face velocity, the momentum source of every face, the largest |u| into `umax`.
+fn momentum_along<const A: usize>(
+    f: &mut GasField,
+    centre: &[Vec<f64>; 3],
+    step: &SubStep,
+    umax: &mut f64,
+) {
+    let SubStep { dt, g, wall_ghost } = *step;
+    let grid = f.grid;
+    let n = grid.n;
+    let vol = grid.volume();
+    let mu = f.gas.viscosity;
+    let d = grid.face_dims(A);
+    let stride = [1, d[0], d[0] * d[1]];
+    let mut new_u = f.velocity[A].clone();
+    let (ua, beta, bv, eps) = (
+        &f.velocity[A],
+        &f.drag_coefficient[A],
+        &f.drag_particle_momentum[A],
+        &f.face_porosity[A],
+    );
+    let source = &mut f.momentum_source[A];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let c = [i, j, k];
+                let face = grid.face(A, c);
+                if prescribed(&grid, A, c[A]) {
+                    source[face] = -(beta[face] * ua[face] - bv[face]);
+                    continue;
+                }
+                let mut cl = c;
+                cl[A] -= 1;
+                let l = grid.cell(cl[0], cl[1], cl[2]);
+                let top = c[A] == n[A];
+                let r = if top { l } else { grid.cell(i, j, k) };
+                let rho_f = if top {
+                    f.density[l]
+                } else {
+                    0.5 * (f.density[l] + f.density[r])
+                };
+                let dp_dx = f.pressure_gradient[A][face];
+                let u = ua[face];
+                let u_lo = ua[face - stride[A]];
+                let u_hi = if top { u } else { ua[face + stride[A]] };
+                let inv_h = grid.inv_h[A];
+                let mut lap = (u_hi - 2.0 * u + u_lo) * inv_h * inv_h;
+                let mut conv = u * if u > 0.0 { u - u_lo } else { u_hi - u } * inv_h;
+                for b in 0..3 {
+                    if b == A || !grid.active(b) {
+                        continue;
+                    }
+                    let (ghost_lo, ghost_hi) = if b == 1 {
+                        (-u, u)
+                    } else {
+                        (wall_ghost * u, wall_ghost * u)
+                    };
+                    let u_m = if c[b] > 0 {
+                        ua[face - stride[b]]
+                    } else {
+                        ghost_lo
+                    };
+                    let u_p = if c[b] + 1 < n[b] {
+                        ua[face + stride[b]]
+                    } else {
+                        ghost_hi
+                    };
+                    let inv_hb = grid.inv_h[b];
+                    lap += (u_p - 2.0 * u + u_m) * inv_hb * inv_hb;
+                    let ub = 0.5 * (centre[b][l] + centre[b][r]);
+                    conv += ub * if ub > 0.0 { u - u_m } else { u_p - u } * inv_hb;
+                }
+                // eps cancels in -eps grad p / (eps rho) and eps mu lap u / (eps rho).
+                let accel = -dp_dx / rho_f + g[A] + mu * lap / rho_f - conv;
+                let u_star = u + dt * accel;
+                // Gas mass of the face control volume (the outlet's is the upper half cell).
+                let inertia = eps[face] * rho_f * if top { 0.5 * vol } else { vol };
+                let u_new = (inertia * u_star + dt * bv[face]) / (inertia + dt * beta[face]);
+                source[face] = -(beta[face] * u_new - bv[face]);
+                new_u[face] = u_new;
+                *umax = umax.max(u_new.abs());
+            }
+        }
+    }
+    f.velocity[A] = new_u;
+}
+
+/// Inlet velocity and outlet ghost density of a sub-step, and the mass fluxes per area through
+/// the inlet and the outlet summed over their faces [kg/(m^2 s)].
+struct BoundaryFlow {
+    v_in: f64,
+    rho0: f64,
+    inflow: f64,
+    outflow: f64,
+}
+
+/// Step 3 of [`advance`] on the faces of axis A: the mass flux through each face into `dm` (per
+/// cell volume and time), the inlet and outlet fluxes into `flow`.
+fn continuity_along<const A: usize>(f: &GasField, dm: &mut [f64], flow: &mut BoundaryFlow) {
+    let grid = f.grid;
+    let n = grid.n;
+    let d = grid.face_dims(A);
+    let inv_h = grid.inv_h[A];
+    let (v_in, rho0) = (flow.v_in, flow.rho0);
+    // Walls (x, z ends) carry no flux: only the interior faces and the y ends.
+    let range = |b: usize| {
+        if b == A {
+            if A == 1 { 0..n[A] + 1 } else { 1..n[A] }
+        } else {
+            0..d[b]
+        }
+    };
+    for k in range(2) {
+        for j in range(1) {
+            for i in range(0) {
+                let c = [i, j, k];
+                let face = grid.face(A, c);
+                let u = f.velocity[A][face];
+                let eps = f.face_porosity[A][face];
+                if c[A] == 0 {
+                    let r = grid.cell(i, j, k);
+                    let g_in = f.density[r] * v_in;
+                    flow.inflow += g_in;
+                    dm[r] += g_in * inv_h;
+                    continue;
+                }
+                let mut cl = c;
+                cl[A] -= 1;
+                let l = grid.cell(cl[0], cl[1], cl[2]);
+                if c[A] == n[A] {
+                    let rho_up = if u >= 0.0 { f.density[l] } else { rho0 };
+                    let g_out = eps * rho_up * u;
+                    flow.outflow += g_out;
+                    dm[l] -= g_out * inv_h;
+                    continue;
+                }
+                let r = grid.cell(i, j, k);
+                let rho_up = if u >= 0.0 { f.density[l] } else { f.density[r] };
+                let flux = eps * rho_up * u * inv_h;
+                dm[l] -= flux;
+                dm[r] += flux;
+            }
+        }
+    }
 }

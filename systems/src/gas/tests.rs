@@ -211,3 +211,67 @@ fn face_solid_and_pressure_force_are_consistent() {
         );
     }
 }
+
+#[test]
+fn a_3d_gas_and_its_mirror_image_in_x_and_z_stay_mirrored() {
+    // The faces of every axis are solved by one piece of code generic over the axis: a 3D flow
+    // whose porosity varies along x and the same flow with x and z swapped (square cross-section,
+    // cubic cells, the same wall condition on x and z) must stay each other's mirror image. They
+    // agree to round-off, not bit for bit: the transverse terms of a y face are added in the
+    // other order. An index error along z (or x) breaks the symmetry at O(1).
+    let g = GasGrid::new([4, 12, 4], 4e-3, 12e-3, 4e-3, false);
+    let params = GasParams::default();
+    let c = params.properties().sound_speed_squared().sqrt();
+    let dt = 0.4 / (c * inverse_length(&g));
+    let grav = DVec3::new(0.0, -9.81, 0.0);
+    let v_in = 0.05;
+    // Porosity 0.5-0.9 as a function of the coordinate across (x, or z when swapped) and y.
+    let eps = |across: f64, y: f64| 0.5 + 0.4 * (across / 4e-3) * (1.0 - y / 12e-3);
+    let run = |swap: bool| {
+        let mut f = GasField::new(g, params.properties(), dt, 1, 1);
+        let at = |x: [f64; 3]| eps(if swap { x[2] } else { x[0] }, x[1]);
+        for (cell, ijk) in g.cells_ijk() {
+            f.porosity[cell] = at(ijk.map(|i| i as f64 + 0.5).map(|s| s * 1e-3));
+        }
+        for a in 0..3 {
+            for (face, ijk) in g.faces_ijk(a) {
+                let mut s = ijk.map(|i| i as f64 + 0.5);
+                s[a] -= 0.5;
+                f.face_porosity[a][face] = at(s.map(|s| s * 1e-3));
+            }
+        }
+        initialize(&mut f, grav, v_in);
+        for _ in 0..100 {
+            advance(&mut f, SideWalls::NoSlip, grav, v_in, dt);
+        }
+        f
+    };
+    let (plain, swapped) = (run(false), run(true));
+    let mirror = |[i, j, k]: [usize; 3]| [k, j, i];
+    for (cell, ijk) in g.cells_ijk() {
+        let [i, j, k] = mirror(ijk);
+        let (p, q) = (plain.pressure[cell], swapped.pressure[g.cell(i, j, k)]);
+        assert!(
+            (p - q).abs() <= 1e-12 * p,
+            "pressure at {ijk:?}: {p} vs {q}"
+        );
+    }
+    let largest = |u: &[f64]| u.iter().fold(0.0f64, |m, u| m.max(u.abs()));
+    // The flow crosses the column (it turns towards the more porous side), so the x and z
+    // velocities are not trivially zero.
+    let across = largest(&plain.velocity[0]);
+    assert!(across > 1e-4, "no transverse flow: {across}");
+    let scale = largest(&plain.velocity[1]);
+    for (a, b) in [(0, 2), (1, 1), (2, 0)] {
+        for (face, ijk) in g.faces_ijk(a) {
+            let (u, w) = (
+                plain.velocity[a][face],
+                swapped.velocity[b][g.face(b, mirror(ijk))],
+            );
+            assert!(
+                (u - w).abs() <= 1e-9 * scale,
+                "axis {a} face {ijk:?}: {u} vs {w}"
+            );
+        }
+    }
+}

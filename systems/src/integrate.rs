@@ -11,11 +11,12 @@
 //! much as its work, and each serial one left a thread idle): before advancing a chunk it adds
 //! the contact forces still pending for its particles (pass 2 of `hertz_mindlin`,
 //! [`add_cross_chunk_forces`]) and the held multi-rate forces ([`HeldForces`]: Coulomb, image,
-//! gas), and after, it finds their largest displacement since the last neighbour-list build,
-//! which the next step's `neighbour_grid` uses for its rebuild check ([`NeighbourList::moved`]).
+//! gas), and while advancing it, it finds their largest displacement since the last
+//! neighbour-list build on the new positions, which the next step's `neighbour_grid` uses for its
+//! rebuild check ([`NeighbourList::moved`]).
 
 use crate::contact::add_cross_chunk_forces;
-use crate::neighbour::NeighbourList;
+use crate::neighbour::{NeighbourList, further};
 use crate::parallel::{CHUNK, thread_share};
 use crate::state::{Clock, Column, Gravity, HeldForces, Particles};
 use bevy_ecs::prelude::*;
@@ -115,10 +116,11 @@ struct Kick {
 impl Kick {
     /// Advances the particles of `c` (see the module docs) under their forces plus `held` (one
     /// held force per particle, in order), and resets their forces and torques. Returns the
-    /// largest |x_new - x_ref|^2 \[m^2\] over the chunk against `reference` (the positions of the
-    /// last list build, from the chunk's first particle on; 0 without), measured here on the
-    /// new position while it is in a register (a loop of its own cost 2.9 % of the chargeable
-    /// step on one thread).
+    /// largest |x_new - x_ref|^2 \[m^2\] over the chunk, x_ref from `reference` (one per particle:
+    /// the positions of the last list build; the caller passes the origin when there is no list
+    /// and drops the value), taken here on the new position while it is in a register: as a
+    /// loop of its own after this one it cost 2.9-3.2 % of the `chargeable_50` step on one
+    /// thread, the kick 9.0-9.2 %; both together now take 10.6 % (perf, 2026-12-18).
     #[inline(always)]
     fn advance(
         &self,
@@ -144,7 +146,7 @@ impl Kick {
             *v = vk;
             *w = wk;
             *x += dt * vk;
-            largest = largest.max((*x - x_ref).length_squared());
+            largest = further(largest, *x, x_ref);
             *f = DVec3::ZERO;
             *t = DVec3::ZERO;
         }

@@ -136,7 +136,7 @@ impl NeighbourList {
     pub fn largest_displacement_squared(&self, start: usize, x: &[DVec3]) -> f64 {
         x.iter()
             .zip(&self.reference_position[start..])
-            .fold(0.0, |m, (x, r)| m.max((*x - *r).length_squared()))
+            .fold(0.0, |m, (x, r)| further(m, *x, *r))
     }
 
     /// Rebuilds the list on a cell grid of cell size 2 R_max + skin, keeping the history of the
@@ -416,4 +416,12 @@ pub fn neighbour_grid(world: &mut World) {
     world.resource_scope(|world, mut list: Mut<NeighbourList>| {
         list.rebuild(world.resource::<Particles>())
     });
+}
+
+/// `largest` or |x - x_ref|^2 \[m^2\], whichever is larger: one step of the running maximum of
+/// the squared displacements since the last build (here, and in the integration pass, which
+/// takes it on the new positions).
+#[inline(always)]
+pub fn further(largest: f64, x: DVec3, x_ref: DVec3) -> f64 {
+    largest.max((x - x_ref).length_squared())
 }

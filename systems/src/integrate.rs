@@ -64,7 +64,7 @@ pub fn leapfrog(
                 add_cross_chunk_forces(l, radius, planar, start, f, t);
             }
             let chunk = Chunk {
-                x: &mut *x,
+                x,
                 v,
                 w,
                 f,

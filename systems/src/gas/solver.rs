@@ -449,10 +449,9 @@ pub fn advance(f: &mut GasField, walls: SideWalls, g: DVec3, v_in: f64, dt: f64)
         outflow: 0.0,
     };
     for_each_active_axis!(grid, continuity_along(f, &mut dm, &mut flow));
-    let (inflow, outflow) = (flow.inflow, flow.outflow);
     let area_y = grid.area(1);
-    f.mass_in += dt * area_y * inflow;
-    f.mass_out += dt * area_y * outflow;
+    f.mass_in += dt * area_y * flow.inflow;
+    f.mass_out += dt * area_y * flow.outflow;
 
     // 4: equation of state. `pressure_gradient` keeps the gradient that acted in this step (the
     // particles get the same one: see `drag`).

@@ -50,6 +50,34 @@ pub fn add_core_observables(world: &mut World) {
     world.resource_mut::<Observables>().0.extend(cols);
 }
 
+/// The agglomerates of the contact graph now (see [`diag::Agglomerates`]).
+fn agglomerates(w: &World) -> diag::Agglomerates {
+    let walls = &w.resource::<Walls>().walls;
+    diag::Agglomerates::measure(
+        w.resource::<Particles>(),
+        w.resource::<NeighbourList>().touching_pairs(),
+        w.resource::<WallContactHistory>()
+            .touching(walls, Wall::is_side),
+    )
+}
+
+/// The agglomerate columns of timeseries.csv: `clusters`, `largest_cluster`,
+/// `mean_cluster_size`, `clustered_fraction`, `unlike_contact_fraction`, `wall_layer`. Each
+/// sample measures the contact graph once per column (a union-find over the touching pairs,
+/// linear in the particles: docs/PERFORMANCE.md gives its cost).
+fn add_agglomerate_observables(ctx: &mut Install) {
+    ctx.add_observable("clusters", |w| agglomerates(w).clusters as f64);
+    ctx.add_observable("largest_cluster", |w| {
+        agglomerates(w).largest_cluster as f64
+    });
+    ctx.add_observable("mean_cluster_size", |w| agglomerates(w).mean_cluster_size);
+    ctx.add_observable("clustered_fraction", |w| agglomerates(w).clustered_fraction);
+    ctx.add_observable("unlike_contact_fraction", |w| {
+        agglomerates(w).unlike_contact_fraction
+    });
+    ctx.add_observable("wall_layer", |w| agglomerates(w).wall_layer as f64);
+}
+
 /// `neighbour_grid` parameters.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -145,6 +173,7 @@ impl SystemPlugin for HertzMindlinParams {
         ctx.world.insert_resource(PairConstants::default());
         ctx.persist::<WallContactHistory>("wall_contact_history");
         ctx.add_system(hertz_mindlin);
+        add_agglomerate_observables(ctx);
         Ok(())
     }
 }

@@ -273,6 +273,14 @@ impl NeighbourList {
         perm.gather(&mut self.reference_position);
     }
 
+    /// The touching pairs (i, j), i < j, in list order: the listed pairs whose contact is
+    /// ongoing (largest area of the current collision > 0).
+    pub fn touching_pairs(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        row_pairs(&self.row_start)
+            .filter(|&(_, k)| self.history[k].max_area > 0.0)
+            .map(|(i, k)| (i, self.partner[k] as usize))
+    }
+
     /// The ongoing contacts held by each particle, for the component mirror.
     pub fn contact_records(&self, p: &Particles) -> Vec<Vec<crate::components::ContactRecord>> {
         (0..p.len())

@@ -194,6 +194,12 @@ impl Wall {
     pub fn distance(&self, x: DVec3) -> f64 {
         self.normal.dot(x) - self.offset
     }
+
+    /// A side wall of the column (left, right, front, back): its normal is perpendicular to y,
+    /// the column's axis.
+    pub fn is_side(&self) -> bool {
+        self.normal.y == 0.0
+    }
 }
 
 /// The walls of the run (few: 3-6 planes).

@@ -111,10 +111,18 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
     let dt = clock.dt;
     let end_step = (sim.scenario.duration / dt - 1e-6).ceil().max(0.0) as u64;
     let start_step = clock.step;
-    let out = sim.scenario.output;
+    let out = sim.scenario.output.clone();
     let snapshot_every = out
         .snapshot_interval
         .map(|s| ((s / dt).round() as u64).max(1));
+    let snapshot_steps: Vec<u64> = out
+        .snapshot_times
+        .iter()
+        .map(|t| (t / dt).round() as u64)
+        .collect();
+    let snapshot_due = |step: u64| {
+        snapshot_every.is_some_and(|k| step.is_multiple_of(k)) || snapshot_steps.contains(&step)
+    };
     let n = sim.particles().len() as f64;
     let bar = progress_bar(opts, end_step, start_step);
     let started = Instant::now();
@@ -122,7 +130,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         (Instant::now(), Instant::now(), Instant::now());
     let mut rows = sim.timeseries().rows.len();
     let mut reason = "reached the end time".to_string();
-    if start_step == 0 && snapshot_every.is_some() {
+    if start_step == 0 && (snapshot_every.is_some() || snapshot_due(0)) {
         dir.write_snapshot(sim)?;
     }
     while sim.clock().step < end_step {
@@ -135,7 +143,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         }
         sim.step();
         let step = sim.clock().step;
-        if snapshot_every.is_some_and(|k| step.is_multiple_of(k)) {
+        if snapshot_due(step) {
             dir.write_snapshot(sim)?;
         }
         if out.checkpoint_steps.is_some_and(|k| step.is_multiple_of(k)) {

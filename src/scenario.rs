@@ -161,11 +161,15 @@ pub enum StopCondition {
     MaxSpeedBelow { speed: f64, after: f64 },
 }
 
-#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OutputSpec {
     /// Particle (and gas) snapshots every this many seconds of simulated time; none if absent.
     pub snapshot_interval: Option<f64>,
+    /// Further snapshots at these simulated times \[s\] (each at the step nearest to it), for
+    /// instants off the interval's grid (the paper's t = 0.34 s).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub snapshot_times: Vec<f64>,
     /// Checkpoint every this many minutes of wall time.
     pub checkpoint_minutes: f64,
     /// Also checkpoint every this many steps, if set.
@@ -176,6 +180,7 @@ impl Default for OutputSpec {
     fn default() -> Self {
         OutputSpec {
             snapshot_interval: None,
+            snapshot_times: Vec::new(),
             checkpoint_minutes: 10.0,
             checkpoint_steps: None,
         }
@@ -593,6 +598,13 @@ impl LoadedScenario {
                 i > 0.0,
                 "snapshot_interval",
                 "output: snapshot_interval must be > 0 [s]".into(),
+            )?;
+        }
+        for &t in &s.output.snapshot_times {
+            check(
+                t.is_finite() && t >= 0.0,
+                "snapshot_times",
+                format!("output: snapshot_times must be finite and >= 0 [s], got {t}"),
             )?;
         }
         check(

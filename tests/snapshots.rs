@@ -15,10 +15,12 @@ const R: f64 = 5e-5;
 const WIDTH: f64 = 2e-3;
 const HEIGHT: f64 = 4e-3;
 const CELLS: (usize, usize) = (5, 10);
-/// DEM steps: dt 1e-6 s, 400 steps, a snapshot every 100 (steps 0, 100, ..., 400).
+/// DEM steps: dt 1e-6 s, 400 steps, a snapshot every 100 (steps 0, 100, ..., 400) and one at
+/// the time of step 250 (`snapshot_times`, off the interval's grid).
 const DT: f64 = 1e-6;
 const STEPS: u64 = 400;
 const SNAPSHOT_EVERY: u64 = 100;
+const EXTRA_SNAPSHOT: u64 = 250;
 
 /// A small chargeable fluidized bed: 60 spheres of the two species of the reference study
 /// (5.9 V, 4.1 V) on a loose lattice with random velocities of 0.5 m/s in a closed conducting
@@ -79,11 +81,12 @@ fn scenario(dir: &Path, charging: bool) -> String {
         (name: "integration"),
         (name: "diagnostics", params: (interval: Some(1e-5))),
     ],
-    output: (snapshot_interval: Some({interval:e})),
+    output: (snapshot_interval: Some({interval:e}), snapshot_times: [{extra:e}]),
 )"#,
         species = common::CHARGEABLE_SPECIES,
         duration = STEPS as f64 * DT,
         interval = SNAPSHOT_EVERY as f64 * DT,
+        extra = EXTRA_SNAPSHOT as f64 * DT,
         nx = CELLS.0,
         ny = CELLS.1,
     )
@@ -107,7 +110,10 @@ fn run_case(dir: &Path, charging: bool) -> std::path::PathBuf {
 }
 
 fn snapshot_steps() -> Vec<u64> {
-    (0..=STEPS).step_by(SNAPSHOT_EVERY as usize).collect()
+    let mut steps: Vec<u64> = (0..=STEPS).step_by(SNAPSHOT_EVERY as usize).collect();
+    steps.push(EXTRA_SNAPSHOT);
+    steps.sort_unstable();
+    steps
 }
 
 /// A legacy VTK RECTILINEAR_GRID as written by `write_gas_vtk`: DIMENSIONS, the number of cell

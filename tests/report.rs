@@ -8,8 +8,9 @@ use triboflow::report::{ReportOptions, write_report};
 const WIDTH: f64 = 0.05;
 const HEIGHT: f64 = 0.1;
 
-/// Writes a run directory `root/dir` with scenario `name`: 5 time-series rows (with charge
-/// columns if `charged`), two snapshots of 50 particles (half positive, half negative if
+/// Writes a run directory `root/dir` with scenario `name` (a gas at 50 mm/s on 10 x 20 cells,
+/// left, right and bottom walls, the left one grounded, and charging if `charged`): 5
+/// time-series rows (with charge columns if `charged`), two snapshots of 50 particles (half positive, half negative if
 /// `charged`) and, if `charged`, two 20 x 20 charge-density maps; both with `index.csv`
 /// (times 0.2 and 0.4 s) if `indexed`.
 fn make_run(root: &Path, dir: &str, name: &str, charged: bool, indexed: bool) -> PathBuf {
@@ -20,7 +21,12 @@ fn make_run(root: &Path, dir: &str, name: &str, charged: bool, indexed: bool) ->
         format!(
             "#![enable(implicit_some)]\n// resolved scenario\n(\n    species: [(name: \"glass\", density: 2500.0)],\n    \
              name: \"{name}\",\n    column: (\n        width: {WIDTH},\n        height: {HEIGHT},\n        \
-             depth: 0.002,\n        dimension: Quasi2d(depth: 0.002),\n    ),\n)\n"
+             depth: 0.002,\n        dimension: Quasi2d(depth: 0.002),\n    ),\n    walls: [\n        \
+             WallSpec(side: Left, material: \"steel\", conductive: true),\n        \
+             WallSpec(side: Right, material: \"steel\"),\n        \
+             WallSpec(side: Bottom, material: \"steel\", conductive: false),\n    ],\n    \
+             systems: [{charging}(name: \"gas\", params: (cells: (10, 20, 1), inlet_velocity: 0.05))],\n)\n",
+            charging = if charged { "(name: \"condenser_charging\"), " } else { "" },
         ),
     )
     .unwrap();
@@ -112,14 +118,24 @@ fn make_run(root: &Path, dir: &str, name: &str, charged: bool, indexed: bool) ->
     run
 }
 
-/// Asserts that `path` is a well-formed 1000 x 700 PNG: signature, IHDR size, and a chain of
-/// chunks with valid CRCs ending in IEND.
+/// Asserts that `path` is a well-formed 1000 x 700 PNG (see [`assert_png_sized`]).
 fn assert_png(path: &Path) {
+    assert_png_sized(path, (1000, 700));
+}
+
+/// Asserts that `path` is a well-formed PNG of `size` pixels: signature, IHDR size, and a
+/// chain of chunks with valid CRCs ending in IEND.
+fn assert_png_sized(path: &Path, size: (u32, u32)) {
     let bytes = fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
     assert_eq!(&bytes[12..16], b"IHDR");
     let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
-    assert_eq!((be(&bytes[16..20]), be(&bytes[20..24])), (1000, 700));
+    assert_eq!(
+        (be(&bytes[16..20]), be(&bytes[20..24])),
+        size,
+        "{}",
+        path.display()
+    );
     let mut pos = 8;
     loop {
         let len = be(&bytes[pos..]) as usize;
@@ -182,6 +198,17 @@ fn charged_and_neutral_runs() {
         assert!(summary.files.contains(&out.join(file)), "{file} not listed");
         assert_png(&out.join(file));
     }
+    // The set-up sketch, the bed at t = 0 (the nearest snapshot, 0.2 s) and the two runs side
+    // by side (2 rows of 2 instants, panels 380 px wide).
+    assert_png_sized(&out.join("setup.png"), (900, 1400));
+    assert_png(&out.join("initial_bed.png"));
+    let side_by_side = out.join("side_by_side_50mm_s.png");
+    let bytes = fs::read(&side_by_side).unwrap();
+    let width = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+    assert_eq!(width, 2 * 380);
+    for file in ["setup.png", "initial_bed.png", "side_by_side_50mm_s.png"] {
+        expected.push(file.into());
+    }
     assert_eq!(summary.files.len(), expected.len() + 1);
     assert!(!out.join("neutral_charge_density_0.4s.png").exists());
     let leftovers: Vec<_> = fs::read_dir(&out)
@@ -208,6 +235,17 @@ fn charged_and_neutral_runs() {
     for file in &expected {
         assert!(md.contains(&format!("]({file})")), "{file} not embedded");
     }
+    // Last second (all 5 samples, t = 0-0.4 s): pressure drop 650-850 Pa in steps of 50, mean
+    // 750, sample standard deviation sqrt(2 (100^2 + 50^2) / 4) = 79.06; charge 0-2.5e-9 C.
+    assert!(md.contains("| quantity | tribo | neutral |"), "{md}");
+    assert!(
+        md.contains("| pressure drop [Pa] | 750 ± 79.06 | 750 ± 79.06 |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| positive charge [C] | 1.25e-9 ± 9.882e-10 | – |"),
+        "{md}"
+    );
 }
 
 #[test]

@@ -84,22 +84,28 @@ impl Csv {
     }
 }
 
-/// What `scenario.ron` tells the report: the scenario name and the column size.
+/// What `scenario.ron` tells the report: the scenario name, the column, its walls and gas.
 pub(super) struct Scenario {
     pub name: Option<String>,
     /// Column width (x) and height (y) \[m\].
     pub column: Option<(f64, f64)>,
+    /// The walls: side (`Left`, `Right`, `Bottom`, `Top`, `Front`, `Back`) and whether it is a
+    /// grounded conductor.
+    pub walls: Vec<(String, bool)>,
+    /// Superficial gas velocity at the inlet \[m/s\] (the `gas` system's `inlet_velocity`).
+    pub inlet_velocity: Option<f64>,
+    /// Gas cells along x and y (the `gas` system's `cells`).
+    pub gas_cells: Option<(usize, usize)>,
+    /// The run charges its particles (it lists `condenser_charging`).
+    pub chargeable: bool,
 }
 
-/// Reads `name` and `column: (width, height)` from `scenario.ron` without a full RON parse;
-/// anything not found is `None`.
+/// Reads `scenario.ron` without a full RON parse (the report must read runs of plug-in
+/// systems it does not know): the top-level `name`, `column: (width, height)`, the `side` and
+/// `conductive` of every `walls` entry, and the first `inlet_velocity` and `cells` anywhere;
+/// anything not found is `None` (or empty).
 pub(super) fn read_scenario(run_dir: &Path) -> Scenario {
-    let Ok(text) = std::fs::read_to_string(run_dir.join("scenario.ron")) else {
-        return Scenario {
-            name: None,
-            column: None,
-        };
-    };
+    let text = std::fs::read_to_string(run_dir.join("scenario.ron")).unwrap_or_default();
     let name = field(&text, "name").and_then(|v| {
         let rest = v.strip_prefix('"')?;
         Some(rest[..rest.find('"')?].to_string())
@@ -111,7 +117,76 @@ pub(super) fn read_scenario(run_dir: &Path) -> Scenario {
             number(field(col, "height")?)?,
         ))
     });
-    Scenario { name, column }
+    let walls = field(&text, "walls")
+        .map(|w| {
+            // Each entry's text after its `side`: `: Left, material: "steel", conductive: true), `.
+            bracketed(w)
+                .split("side")
+                .skip(1)
+                .filter_map(|entry| {
+                    let side = identifier(entry.trim_start().strip_prefix(':')?.trim_start());
+                    let conductive = values_anywhere(entry, "conductive")
+                        .next()
+                        .is_some_and(|v| v.starts_with("true"));
+                    Some((side.to_string(), conductive))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let inlet_velocity = values_anywhere(&text, "inlet_velocity").find_map(number);
+    let gas_cells = values_anywhere(&text, "cells").find_map(|v| {
+        let inner = v.strip_prefix('(')?;
+        let mut n = inner
+            .split(',')
+            .map(|c| c.trim().trim_end_matches(')').parse::<usize>());
+        Some((n.next()?.ok()?, n.next()?.ok()?))
+    });
+    Scenario {
+        name,
+        column,
+        walls,
+        inlet_velocity,
+        gas_cells,
+        chargeable: text.contains("\"condenser_charging\""),
+    }
+}
+
+/// `text` (starting at an opening bracket) up to its matching closing bracket.
+fn bracketed(text: &str) -> &str {
+    let mut depth = 0usize;
+    for (i, b) in text.bytes().enumerate() {
+        match b {
+            b'(' | b'[' | b'{' => depth += 1,
+            b')' | b']' | b'}' => {
+                depth = depth.saturating_sub(1);
+                if depth == 0 {
+                    return &text[..=i];
+                }
+            }
+            _ => {}
+        }
+    }
+    text
+}
+
+/// The text after every `key:` in `text` at any depth (`key` a whole identifier).
+fn values_anywhere<'a>(text: &'a str, key: &'a str) -> impl Iterator<Item = &'a str> + 'a {
+    text.match_indices(key).filter_map(move |(i, _)| {
+        let before_ok = i == 0 || !is_ident(text.as_bytes()[i - 1]);
+        let rest = text[i + key.len()..].trim_start();
+        rest.strip_prefix(':')
+            .filter(|_| before_ok)
+            .map(str::trim_start)
+    })
+}
+
+/// The identifier at the start of `text`.
+fn identifier(text: &str) -> &str {
+    let end = text
+        .bytes()
+        .position(|b| !is_ident(b))
+        .unwrap_or(text.len());
+    &text[..end]
 }
 
 /// The text after `key:` where `key` is a field of the outermost `( ... )` of `text`
@@ -199,6 +274,27 @@ impl TimeSeries {
                 .map(|(&t, &v)| (t, v))
                 .collect(),
         )
+    }
+
+    /// Mean and sample standard deviation of column `name` over the samples of the last
+    /// `seconds` of the run (t >= t_last - seconds), non-finite values skipped; `None` if the
+    /// run has no such column or no finite sample there (sd 0 for a single sample).
+    pub(super) fn last_window(&self, name: &str, seconds: f64) -> Option<(f64, f64)> {
+        let points = self.points(name)?;
+        let t_last = points.last()?.0;
+        let values: Vec<f64> = points
+            .iter()
+            .filter(|(t, _)| *t >= t_last - seconds)
+            .map(|&(_, v)| v)
+            .collect();
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let variance = if values.len() > 1 {
+            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        Some((mean, variance.sqrt()))
     }
 
     /// The last value of column `name`, if the column exists and has rows.
@@ -360,4 +456,43 @@ pub(super) fn min_max(values: &[f64]) -> (f64, f64) {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
             (lo.min(v), hi.max(v))
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fields the report takes from a resolved `scenario.ron` (as `triboflow run` writes
+    /// it), found at any depth, and their defaults when absent.
+    #[test]
+    fn read_scenario_finds_walls_gas_and_charging() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = r#"Scenario(
+    name: "case",
+    column: ColumnSpec(width: 0.004, height: 0.032, depth: 0.0001),
+    walls: [
+        WallSpec(side: Left, material: "steel", conductive: true),
+        WallSpec(side: Right, material: "steel", conductive: false),
+        WallSpec(side: Bottom, material: "steel"),
+    ],
+    systems: [
+        System(name: "condenser_charging", every: 1, params: CondenserCharging()),
+        System(name: "gas", every: 1, params: Gas(cells: (10, 80, 1), inlet_velocity: 0.05)),
+    ],
+)"#;
+        std::fs::write(dir.path().join("scenario.ron"), text).unwrap();
+        let s = read_scenario(dir.path());
+        assert_eq!(s.name.as_deref(), Some("case"));
+        assert_eq!(s.column, Some((0.004, 0.032)));
+        let walls: Vec<(&str, bool)> = s.walls.iter().map(|(n, c)| (n.as_str(), *c)).collect();
+        assert_eq!(walls, [("Left", true), ("Right", false), ("Bottom", false)]);
+        assert_eq!(s.inlet_velocity, Some(0.05));
+        assert_eq!(s.gas_cells, Some((10, 80)));
+        assert!(s.chargeable);
+
+        let empty = tempfile::tempdir().unwrap();
+        let s = read_scenario(empty.path());
+        assert!(s.name.is_none() && s.walls.is_empty() && s.inlet_velocity.is_none());
+        assert!(!s.chargeable && s.gas_cells.is_none());
+    }
 }

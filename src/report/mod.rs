@@ -33,8 +33,8 @@ pub struct ReportSummary {
     pub notes: Vec<String>,
 }
 
-/// Time-series figures other than charge: column, file stem, title, y-axis label.
-const FIGURES: [(&str, &str, &str); 5] = [
+/// Time-series figures other than charge: column (= file stem), title, y-axis label.
+const FIGURES: [(&str, &str, &str); 11] = [
     (
         "coordination_number",
         "Mean coordination number",
@@ -52,6 +52,57 @@ const FIGURES: [(&str, &str, &str); 5] = [
     ),
     ("pressure_drop", "Bed pressure drop", "pressure drop [Pa]"),
     ("bed_height", "Bed height", "bed height [m]"),
+    (
+        "clusters",
+        "Clusters of two or more touching particles",
+        "clusters [-]",
+    ),
+    (
+        "largest_cluster",
+        "Largest cluster",
+        "largest cluster [particles]",
+    ),
+    (
+        "mean_cluster_size",
+        "Weight-average cluster size",
+        "mean cluster size [particles]",
+    ),
+    (
+        "clustered_fraction",
+        "Share of particles in clusters",
+        "clustered fraction [-]",
+    ),
+    (
+        "unlike_contact_fraction",
+        "Share of touching pairs of unlike species",
+        "unlike-contact fraction [-]",
+    ),
+    (
+        "wall_layer",
+        "Particles touching a side wall",
+        "wall layer [particles]",
+    ),
+];
+
+/// Columns of the last-second statistics table (mean ± standard deviation over the samples of
+/// the run's last simulated second): column, heading.
+const STATISTICS: [(&str, &str); 16] = [
+    ("pressure_drop", "pressure drop [Pa]"),
+    ("bed_height", "bed height [m]"),
+    ("mean_porosity", "mean porosity [-]"),
+    ("coordination_number", "coordination number [-]"),
+    ("collision_rate", "collision rate [1/s]"),
+    ("granular_temperature", "granular temperature [m²/s²]"),
+    ("positive_charge", "positive charge [C]"),
+    ("negative_charge", "negative charge [C]"),
+    ("net_charge", "net charge [C]"),
+    ("charge_to_ground", "charge to ground [C]"),
+    ("clusters", "clusters [-]"),
+    ("largest_cluster", "largest cluster [particles]"),
+    ("mean_cluster_size", "mean cluster size [particles]"),
+    ("clustered_fraction", "clustered fraction [-]"),
+    ("unlike_contact_fraction", "unlike-contact fraction [-]"),
+    ("wall_layer", "wall layer [particles]"),
 ];
 
 /// Charge columns of `charge.png`: column, legend name, colour.
@@ -62,7 +113,7 @@ const CHARGES: [(&str, &str, RGBColor); 3] = [
 ];
 
 /// Columns of the end-of-run table: column, heading.
-const TABLE: [(&str, &str); 10] = [
+const TABLE: [(&str, &str); 12] = [
     ("time", "time [s]"),
     ("positive_charge", "positive charge [C]"),
     ("negative_charge", "negative charge [C]"),
@@ -73,6 +124,8 @@ const TABLE: [(&str, &str); 10] = [
     ("granular_temperature", "granular temperature [m²/s²]"),
     ("pressure_drop", "pressure drop [Pa]"),
     ("bed_height", "bed height [m]"),
+    ("largest_cluster", "largest cluster [particles]"),
+    ("unlike_contact_fraction", "unlike-contact fraction [-]"),
 ];
 
 /// A run directory as read for the report.
@@ -84,6 +137,8 @@ struct Run {
     stem: String,
     /// Column width and height \[m\], from `scenario.ron`.
     column: Option<(f64, f64)>,
+    /// What else `scenario.ron` tells (walls, gas, charging).
+    scenario: data::Scenario,
     series: Option<TimeSeries>,
     snapshots: Vec<Frame>,
     maps: Vec<Frame>,
@@ -118,9 +173,13 @@ pub fn write_report(
 
     md.push_str("\n## End-of-run values\n\n");
     md.push_str(&end_of_run_table(&runs));
+    md.push_str(&last_second_table(&runs));
+
+    set_up_figure(&runs, out, &mut md, &mut summary)?;
 
     md.push_str("\n## Time series\n\n");
     time_series_figures(&runs, out, &mut md, &mut summary)?;
+    side_by_side_figures(&runs, out, opts.times.as_deref(), &mut md, &mut summary)?;
     for run in &runs {
         run_figures(run, out, opts.times.as_deref(), &mut md, &mut summary)?;
     }
@@ -189,6 +248,117 @@ fn time_series_figures(
         let file = format!("{stem}.png");
         plot::time_series(&out.join(&file), title, y_desc, &curves)?;
         writeln!(md, "### {title}\n\n![{title}]({file})\n")?;
+        summary.files.push(out.join(file));
+    }
+    Ok(())
+}
+
+/// The first run with a column and a gas (else the first with a column) draws `setup.png`,
+/// the sketch of the set-up with its bed at t = 0, and `initial_bed.png`, that bed by charge.
+fn set_up_figure(
+    runs: &[Run],
+    out: &Path,
+    md: &mut String,
+    summary: &mut ReportSummary,
+) -> Result<()> {
+    let with_column = || runs.iter().filter(|r| r.column.is_some());
+    let Some(run) = with_column()
+        .find(|r| r.scenario.inlet_velocity.is_some())
+        .or_else(|| with_column().next())
+    else {
+        summary
+            .notes
+            .push("setup.png skipped: no run names its column".into());
+        return Ok(());
+    };
+    let column = run.column.expect("filtered on the column");
+    let first = data::pick(&run.snapshots, Some(&[0.0]));
+    let particles = match first.first() {
+        Some(frame) => data::read_particles(&frame.path)?,
+        None => Vec::new(),
+    };
+    let title = format!("Set-up of {}", run.name);
+    plot::set_up(
+        &out.join("setup.png"),
+        &title,
+        &plot::SetUp {
+            column,
+            walls: &run.scenario.walls,
+            gas_cells: run.scenario.gas_cells,
+            inlet_velocity: run.scenario.inlet_velocity,
+            particles: &particles,
+        },
+    )?;
+    writeln!(md, "\n## Set-up\n\n![{title}](setup.png)\n")?;
+    summary.files.push(out.join("setup.png"));
+    if let Some(frame) = first.first().filter(|_| !particles.is_empty()) {
+        let domain = (
+            (0.0, column.0),
+            (0.0, picture_height(&particles, column.0, column.1)),
+        );
+        let title = format!("{}: the bed at {}", run.name, when(frame));
+        plot::bed(&out.join("initial_bed.png"), &title, &particles, domain)?;
+        writeln!(md, "![{title}](initial_bed.png)\n")?;
+        summary.files.push(out.join("initial_bed.png"));
+    }
+    Ok(())
+}
+
+/// For every gas velocity with a neutral and a chargeable run (the first of each, in the order
+/// given), `side_by_side_<v>mm_s.png`: their bed pictures at `times` in two rows, neutral
+/// above, on one charge scale.
+fn side_by_side_figures(
+    runs: &[Run],
+    out: &Path,
+    times: Option<&[f64]>,
+    md: &mut String,
+    summary: &mut ReportSummary,
+) -> Result<()> {
+    let mut velocities: Vec<f64> = Vec::new();
+    for v in runs.iter().filter_map(|r| r.scenario.inlet_velocity) {
+        if !velocities.contains(&v) {
+            velocities.push(v);
+        }
+    }
+    for v in velocities {
+        let at_v = |chargeable: bool| {
+            runs.iter().find(|r| {
+                r.scenario.inlet_velocity == Some(v)
+                    && r.scenario.chargeable == chargeable
+                    && r.column.is_some()
+            })
+        };
+        let (Some(neutral), Some(chargeable)) = (at_v(false), at_v(true)) else {
+            continue;
+        };
+        let mut rows = Vec::new();
+        let mut top: f64 = 0.0;
+        let (w, h) = chargeable.column.expect("filtered on the column");
+        for (run, kind) in [(neutral, "neutral"), (chargeable, "chargeable")] {
+            let mut row = Vec::new();
+            for frame in data::pick(&run.snapshots, times) {
+                let particles = data::read_particles(&frame.path)?;
+                top = top.max(picture_height(&particles, w, h));
+                row.push(plot::Panel {
+                    caption: format!("{kind}, {}", when(&frame)),
+                    particles,
+                });
+            }
+            rows.push(row);
+        }
+        if rows.iter().all(Vec::is_empty) {
+            continue;
+        }
+        let mm_s = plot::fmt_num(v * 1e3);
+        let file = format!("side_by_side_{mm_s}mm_s.png");
+        let title = format!("v_g = {mm_s} mm/s: neutral (top), chargeable (bottom)");
+        plot::bed_grid(&out.join(&file), &title, &rows, ((0.0, w), (0.0, top)))?;
+        writeln!(
+            md,
+            "## Neutral and chargeable at {mm_s} mm/s\n\n{} (top) and {} (bottom), particles \
+             by charge on one scale.\n\n![{title}]({file})\n",
+            neutral.name, chargeable.name
+        )?;
         summary.files.push(out.join(file));
     }
     Ok(())
@@ -265,7 +435,7 @@ fn load_runs(run_dirs: &[PathBuf]) -> Result<Vec<Run>> {
             bail!("run directory {} does not exist", dir.display());
         }
         let scenario = data::read_scenario(dir);
-        let base = scenario.name.unwrap_or_else(|| {
+        let base = scenario.name.clone().unwrap_or_else(|| {
             dir.canonicalize()
                 .ok()
                 .and_then(|d| Some(d.file_name()?.to_string_lossy().into_owned()))
@@ -288,6 +458,7 @@ fn load_runs(run_dirs: &[PathBuf]) -> Result<Vec<Run>> {
                 .collect(),
             name,
             column: scenario.column,
+            scenario,
             series: TimeSeries::read(&dir.join("timeseries.csv"))?,
             snapshots: data::frames(&dir.join("snapshots"), "particles")?,
             maps: data::frames(&dir.join("maps"), "charge_density")?,
@@ -321,6 +492,37 @@ fn end_of_run_table(runs: &[Run]) -> String {
                 " {} |",
                 value.map_or("–".to_string(), plot::fmt_num)
             ));
+        }
+        md.push('\n');
+    }
+    md
+}
+
+/// The Markdown table of the mean ± sample standard deviation of the [`STATISTICS`] columns
+/// over each run's last simulated second (the samples with t >= t_end - 1 s), one row per
+/// column that at least one run has.
+fn last_second_table(runs: &[Run]) -> String {
+    let stats = |run: &Run, column: &str| run.series.as_ref()?.last_window(column, 1.0);
+    let mut md = String::from(
+        "\n## Last second: mean ± standard deviation\n\nOver the samples of each run's last \
+         simulated second (t >= t_end - 1 s; the whole run if shorter).\n\n| quantity |",
+    );
+    for run in runs {
+        md.push_str(&format!(" {} |", run.name));
+    }
+    md.push_str("\n|---|");
+    md.push_str(&"---:|".repeat(runs.len()));
+    md.push('\n');
+    for (column, heading) in STATISTICS {
+        if runs.iter().all(|r| stats(r, column).is_none()) {
+            continue;
+        }
+        md.push_str(&format!("| {heading} |"));
+        for run in runs {
+            let cell = stats(run, column).map_or("–".to_string(), |(mean, sd)| {
+                format!("{} ± {}", plot::fmt_num(mean), plot::fmt_num(sd))
+            });
+            md.push_str(&format!(" {cell} |"));
         }
         md.push('\n');
     }

@@ -88,7 +88,7 @@ pub(super) struct Curve {
 /// Draws `curves` against time (x axis "time \[s\]", y axis `y_desc`) into `path`, with a
 /// legend right of the plot naming each curve.
 pub(super) fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> Result<()> {
-    render(path, |root| {
+    render(path, SIZE, |root| {
         let points = || curves.iter().flat_map(|c| c.points.iter());
         let (t0, t1) = padded(min_max(&points().map(|p| p.0).collect::<Vec<_>>()), 0.0);
         let (y0, y1) = padded(min_max(&points().map(|p| p.1).collect::<Vec<_>>()), 0.05);
@@ -143,7 +143,7 @@ pub(super) fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curv
 /// axes in mm, each with its colour bar;
 /// sequential colour maps for positive and negative, a diverging one centred at 0 for net.
 pub(super) fn charge_density(path: &Path, title: &str, map: &ChargeMap) -> Result<()> {
-    render(path, |root| {
+    render(path, SIZE, |root| {
         let body = root.titled(title, (FONT, 24))?;
         let (w, h) = body.dim_in_pixel();
         let ((x0, x1), (y0, y1)) = map_bounds(map);
@@ -200,40 +200,216 @@ fn heat_map(
 
 /// Draws the particles of a snapshot into `path` as filled discs at their true size in the
 /// x-y plane, over `domain` ((x0, x1), (y0, y1)) \[m\], axes in mm with the aspect ratio kept.
-/// Coloured by charge: positive red, negative blue, the intensity by |q| relative to the
-/// largest |q| of the snapshot, with a colour bar in C; all grey if no particle is charged.
+/// Coloured by charge on a diverging map centred on zero (see [`bed_panel`]).
 pub(super) fn bed(
     path: &Path,
     title: &str,
     particles: &[Particle],
     domain: ((f64, f64), (f64, f64)),
 ) -> Result<()> {
-    render(path, |root| {
-        let (x0, x1) = (domain.0.0 * 1e3, domain.0.1 * 1e3);
-        let (y0, y1) = (domain.1.0 * 1e3, domain.1.1 * 1e3);
-        let (mut chart, bar) = mm_chart(root, title, (x0, x1), (y0, y1))?;
-        let px_per_mm = chart.plotting_area().dim_in_pixel().0 as f64 / (x1 - x0);
-        let q_max = particles.iter().map(|p| p.charge.abs()).fold(0.0, f64::max);
-        let colour = |q: f64| {
-            if q_max > 0.0 {
-                ramp(&PARTICLE, (q / q_max + 1.0) / 2.0)
-            } else {
-                NEUTRAL
-            }
-        };
-        chart.draw_series(particles.iter().map(|p| {
-            let radius = (p.radius * 1e3 * px_per_mm).round().max(1.0) as i32;
-            Circle::new((p.x * 1e3, p.y * 1e3), radius, colour(p.charge).filled())
-        }))?;
-        chart.draw_series([Rectangle::new([(x0, y0), (x1, y1)], BLACK)])?;
+    render(path, SIZE, |root| {
+        bed_panel(root, title, particles, domain, largest_charge(particles))
+    })
+}
+
+/// The largest |q| \[C\] of `particles` (0 for a neutral bed).
+pub(super) fn largest_charge(particles: &[Particle]) -> f64 {
+    particles.iter().map(|p| p.charge.abs()).fold(0.0, f64::max)
+}
+
+/// Draws `particles` into `area` as filled discs at their true size over `domain` \[m\], axes
+/// in mm with the aspect ratio kept, `caption` above. Coloured by charge: positive red,
+/// negative blue, grey at zero, the intensity by q / `q_max` (a diverging map centred on
+/// zero), with a colour bar in C; all grey with a "neutral" key if `q_max` is 0.
+fn bed_panel(
+    area: &Area,
+    caption: &str,
+    particles: &[Particle],
+    domain: ((f64, f64), (f64, f64)),
+    q_max: f64,
+) -> Result<()> {
+    let (x0, x1) = (domain.0.0 * 1e3, domain.0.1 * 1e3);
+    let (y0, y1) = (domain.1.0 * 1e3, domain.1.1 * 1e3);
+    let (mut chart, bar) = mm_chart(area, caption, (x0, x1), (y0, y1))?;
+    let px_per_mm = chart.plotting_area().dim_in_pixel().0 as f64 / (x1 - x0);
+    let colour = |q: f64| {
         if q_max > 0.0 {
-            colour_bar(&bar, (-q_max, q_max), "particle charge [C]", &colour)
+            ramp(&PARTICLE, (q / q_max + 1.0) / 2.0)
         } else {
-            bar.draw(&Circle::new((10, 10), 8, NEUTRAL.filled()))?;
-            bar.draw(&Text::new("neutral", (24, 0), (FONT, 16)))?;
-            bar.draw(&Text::new("(q = 0)", (24, 20), (FONT, 16)))?;
-            Ok(())
+            NEUTRAL
         }
+    };
+    chart.draw_series(particles.iter().map(|p| {
+        let radius = (p.radius * 1e3 * px_per_mm).round().max(1.0) as i32;
+        Circle::new((p.x * 1e3, p.y * 1e3), radius, colour(p.charge).filled())
+    }))?;
+    chart.draw_series([Rectangle::new([(x0, y0), (x1, y1)], BLACK)])?;
+    if q_max > 0.0 {
+        colour_bar(&bar, (-q_max, q_max), "particle charge [C]", &colour)
+    } else {
+        bar.draw(&Circle::new((10, 10), 8, NEUTRAL.filled()))?;
+        bar.draw(&Text::new("neutral", (24, 0), (FONT, 16)))?;
+        bar.draw(&Text::new("(q = 0)", (24, 20), (FONT, 16)))?;
+        Ok(())
+    }
+}
+
+/// One bed picture of a [`bed_grid`]: its caption and particles.
+pub(super) struct Panel {
+    pub caption: String,
+    pub particles: Vec<Particle>,
+}
+
+/// Draws rows of bed pictures into `path` (one row per run, one panel per instant), all over
+/// the same `domain` \[m\] and the same charge scale (the largest |q| of all panels), so that
+/// the runs can be compared at a glance; `title` above.
+pub(super) fn bed_grid(
+    path: &Path,
+    title: &str,
+    rows: &[Vec<Panel>],
+    domain: ((f64, f64), (f64, f64)),
+) -> Result<()> {
+    let columns = rows.iter().map(Vec::len).max().unwrap_or(0).max(1);
+    let (w, h) = (domain.0.1 - domain.0.0, domain.1.1 - domain.1.0);
+    // Panels about 380 px wide, as tall as the bed's aspect ratio asks (at most 1100 px).
+    let panel_w = 380u32;
+    let free = free_size((panel_w, 10_000)).0;
+    let panel_h = ((free * h / w) as u32 + X_LABELS + 2 * MARGIN + CAPTION).clamp(300, 1100);
+    let size = (
+        panel_w * columns as u32,
+        panel_h * rows.len().max(1) as u32 + 40,
+    );
+    let q_max = rows
+        .iter()
+        .flatten()
+        .map(|p| largest_charge(&p.particles))
+        .fold(0.0, f64::max);
+    render(path, size, |root| {
+        let body = root.titled(title, (FONT, 26))?;
+        let areas = body.split_evenly((rows.len().max(1), columns));
+        for (r, row) in rows.iter().enumerate() {
+            for (c, panel) in row.iter().enumerate() {
+                bed_panel(
+                    &areas[r * columns + c],
+                    &panel.caption,
+                    &panel.particles,
+                    domain,
+                    q_max,
+                )?;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// What the set-up sketch shows: the column, its walls, the gas grid and the bed.
+pub(super) struct SetUp<'a> {
+    /// Column width and height \[m\].
+    pub column: (f64, f64),
+    /// (side, grounded conductor) of every wall.
+    pub walls: &'a [(String, bool)],
+    /// Gas cells along x and y, if the run has a gas.
+    pub gas_cells: Option<(usize, usize)>,
+    /// Superficial inlet velocity \[m/s\], if the run has a gas.
+    pub inlet_velocity: Option<f64>,
+    /// The bed drawn inside (the initial particles).
+    pub particles: &'a [Particle],
+}
+
+/// Draws the sketch of a set-up into `path`: the column to scale (mm), its walls (thick: a
+/// grounded conductor, thin: an insulator; a side without a wall is open, dashed), the gas
+/// cells as a light grid, the gas inlet (arrows into the bottom, with v_g) and the outlet at
+/// the top, and the particles of the initial bed in grey; a key right of it.
+pub(super) fn set_up(path: &Path, title: &str, s: &SetUp) -> Result<()> {
+    let (w, h) = (s.column.0 * 1e3, s.column.1 * 1e3);
+    let size = (900, 1400);
+    render(path, size, |root| {
+        let body = root.titled(title, (FONT, 24))?;
+        let (mut chart, _) = mm_chart(&body, "", (-0.1 * w, 1.1 * w), (-0.06 * h, 1.06 * h))?;
+        if let Some((nx, ny)) = s.gas_cells {
+            let grid = RGBColor(200, 215, 235);
+            chart.draw_series((0..=nx).map(|i| {
+                let x = w * i as f64 / nx as f64;
+                PathElement::new([(x, 0.0), (x, h)], grid.stroke_width(1))
+            }))?;
+            chart.draw_series((0..=ny).map(|j| {
+                let y = h * j as f64 / ny as f64;
+                PathElement::new([(0.0, y), (w, y)], grid.stroke_width(1))
+            }))?;
+        }
+        let px_per_mm = chart.plotting_area().dim_in_pixel().0 as f64 / (1.2 * w);
+        chart.draw_series(s.particles.iter().map(|p| {
+            let radius = (p.radius * 1e3 * px_per_mm).round().max(1.0) as i32;
+            Circle::new((p.x * 1e3, p.y * 1e3), radius, NEUTRAL.filled())
+        }))?;
+        let sides = [
+            ("Left", [(0.0, 0.0), (0.0, h)]),
+            ("Right", [(w, 0.0), (w, h)]),
+            ("Bottom", [(0.0, 0.0), (w, 0.0)]),
+            ("Top", [(0.0, h), (w, h)]),
+        ];
+        for (side, line) in sides {
+            match s.walls.iter().find(|(name, _)| name == side) {
+                Some((_, true)) => {
+                    chart.draw_series([PathElement::new(line, BLACK.stroke_width(5))])?
+                }
+                Some((_, false)) => {
+                    chart.draw_series([PathElement::new(line, BLACK.stroke_width(1))])?
+                }
+                None => chart.draw_series([DashedPathElement::new(
+                    line,
+                    8,
+                    6,
+                    BLACK.stroke_width(1),
+                )])?,
+            };
+        }
+        let blue = RGBColor(31, 119, 180);
+        if let Some(v) = s.inlet_velocity {
+            for k in 1..=4 {
+                let x = w * k as f64 / 5.0;
+                let arrow = [(x, -0.05 * h), (x, -0.005 * h)];
+                chart.draw_series([PathElement::new(arrow, blue.stroke_width(3))])?;
+                chart.draw_series([Polygon::new(
+                    [
+                        (x - 0.04 * w, -0.012 * h),
+                        (x + 0.04 * w, -0.012 * h),
+                        (x, -0.002 * h),
+                    ],
+                    blue.filled(),
+                )])?;
+            }
+            let label = format!("gas inlet, v_g = {} mm/s", fmt_num(v * 1e3));
+            chart.draw_series([Text::new(label, (0.05 * w, -0.025 * h), (FONT, 15))])?;
+            let outlet = format!(
+                "outlet, p = p0{}",
+                if s.walls.iter().any(|(n, _)| n == "Top") {
+                    " (behind the top wall)"
+                } else {
+                    ""
+                }
+            );
+            chart.draw_series([Text::new(outlet, (0.05 * w, 1.045 * h), (FONT, 15))])?;
+        }
+        let mut key = vec![
+            "thick: grounded conducting wall".to_string(),
+            "thin: insulating wall".to_string(),
+            "dashed: open side".to_string(),
+        ];
+        if let Some((nx, ny)) = s.gas_cells {
+            key.push(format!("grid: {nx} x {ny} gas cells"));
+        }
+        key.push(format!("grey: {} particles, t = 0", s.particles.len()));
+        key.push(format!("column {} x {} mm", fmt_num(w), fmt_num(h)));
+        let (px, py) = chart.plotting_area().get_pixel_range();
+        let left = (px.end + 30).max(0) as u32;
+        let legend = root
+            .clone()
+            .shrink((left, py.start + 10), (size.0.saturating_sub(left), 200));
+        for (i, line) in key.iter().enumerate() {
+            legend.draw(&Text::new(line.as_str(), (0, 24 * i as i32), (FONT, 16)))?;
+        }
+        Ok(())
     })
 }
 
@@ -346,9 +522,9 @@ fn colour_bar(
     Ok(())
 }
 
-/// Renders a `SIZE` figure on a white background with `draw`, writing `X.tmp.png` and then
-/// renaming it to `path` (`X.png`), so `path` is never seen half-written.
-fn render(path: &Path, draw: impl FnOnce(&Area) -> Result<()>) -> Result<()> {
+/// Renders a figure of `size` pixels on a white background with `draw`, writing `X.tmp.png`
+/// and then renaming it to `path` (`X.png`), so `path` is never seen half-written.
+fn render(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> Result<()>) -> Result<()> {
     static FONT_REGISTERED: OnceLock<bool> = OnceLock::new();
     if !*FONT_REGISTERED
         .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok())
@@ -357,7 +533,7 @@ fn render(path: &Path, draw: impl FnOnce(&Area) -> Result<()>) -> Result<()> {
     }
     let tmp = path.with_extension("tmp.png");
     let drawn = (|| -> Result<()> {
-        let root = BitMapBackend::new(&tmp, SIZE).into_drawing_area();
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         root.fill(&WHITE)?;
         draw(&root)?;
         root.present()?;

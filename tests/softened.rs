@@ -1,6 +1,8 @@
 //! Softened stiffness done right: with E scaled by f for the dynamics, the charging model keeps
 //! the contact area the real modulus would give (Hertz impact: S_max scales as E*^(-2/5)), so one
-//! wall impact transfers the same charge at both stiffnesses.
+//! wall impact transfers the same charge at both stiffnesses. A contact held under a steady load
+//! is not an impact: its area scales as E*^(-2/3), and the second test measures what the
+//! correction leaves there (f^(-4/15), 3.4x at f = 0.01; docs/REPRODUCTION.md).
 
 mod common;
 use common::*;
@@ -60,4 +62,70 @@ fn one_wall_impact_transfers_the_same_charge_at_real_and_softened_stiffness() {
     );
     // Without the correction the softened impact would move 0.01^(-2/5) = 6.3x more charge.
     assert!(q_soft / q_real < 1.5);
+}
+
+/// Charge moved into a grounded 3.5 V floor by a 5.9 V particle resting on it under gravity
+/// (incremental timing: the charge follows the contact area as it is loaded), after 400 steps
+/// of a particle placed at rest at the static Hertz overlap of its weight, so that the
+/// contact area is the steady-load area from the first step: S = pi R delta_s with
+/// delta_s = (3 m g / (4 E* sqrt(R)))^(2/3), E* of the softened moduli.
+fn charge_of_a_resting_particle(stiffness_factor: f64) -> f64 {
+    let (r, rho, e, nu, g) = (5e-5, 1500.0, 8.9e9, 0.3, 9.81);
+    let mass = rho * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    // Particle and wall of the same material (common::MATERIALS), both softened by f.
+    let e_star = stiffness_factor * e / (2.0 * (1.0 - nu * nu));
+    let delta = (3.0 * mass * g / (4.0 * e_star * r.sqrt())).powf(2.0 / 3.0);
+    let dir = temp_dir();
+    let rows = format!("{HEADER}{}", row(1, [1e-3, r - delta, 0.0], [0.0; 3]));
+    let case = Case {
+        rows: &rows,
+        walls: r#"[(side: Bottom, material: "wall", conductive: true)]"#,
+        systems: r#"[(name: "neighbour_grid"), (name: "hertz_mindlin"),
+            (name: "condenser_charging", params: (timing: Incremental)), (name: "gravity"),
+            (name: "integration")]"#,
+        time_step: "RayleighFraction(0.1)",
+        ..Default::default()
+    };
+    let text = case.text(dir.path()).replace(
+        "duration:",
+        &format!("stiffness_factor: {stiffness_factor:e}, duration:"),
+    );
+    let mut sim = build(&text, dir.path().to_path_buf());
+    for _ in 0..400 {
+        sim.step();
+    }
+    let p = sim.particles();
+    // Still resting: it moved by less than 1 % of the static overlap.
+    assert!((p.position[0].y - (r - delta)).abs() < 0.01 * delta);
+    p.charge[0]
+}
+
+#[test]
+fn a_sustained_contact_under_steady_load_keeps_the_softened_excess_of_area() {
+    // Under a steady load F the Hertz area is S = pi (3 F R / (4 E*))^(2/3), so E* x f makes it
+    // f^(-2/3) larger; the f^(2/5) correction, exact for impacts, leaves f^(-2/3 + 2/5) =
+    // f^(-4/15): at f = 0.01 a sustained contact moves 0.01^(-4/15) = 3.41x the real charge.
+    let q_real = charge_of_a_resting_particle(1.0);
+    let q_soft = charge_of_a_resting_particle(1e-2);
+    assert!(
+        q_real < 0.0,
+        "a 5.9 V particle on a 3.5 V wall charges negative"
+    );
+    let expected = 1e-2f64.powf(-4.0 / 15.0);
+    assert!(
+        (q_soft / q_real / expected - 1.0).abs() < 0.01,
+        "softened / real charge {} against f^(-4/15) = {expected}",
+        q_soft / q_real
+    );
+    // The real charge is the condenser transfer over the static area, k_s S dV with k_s = 1e-4
+    // C m^-2 V^-1, dV = 5.9 - 3.5 V (the induced potential of so small a charge is below 1e-3
+    // of dV).
+    let (r, mass) = (5e-5, 1500.0 * 4.0 / 3.0 * std::f64::consts::PI * 1.25e-13);
+    let e_star = 8.9e9 / (2.0 * (1.0 - 0.09));
+    let delta = (3.0 * mass * 9.81 / (4.0 * e_star * f64::sqrt(r))).powf(2.0 / 3.0);
+    let q_static = -1e-4 * std::f64::consts::PI * r * delta * 2.4;
+    assert!(
+        (q_real / q_static - 1.0).abs() < 0.01,
+        "real charge {q_real:e} C against k_s S dV = {q_static:e} C"
+    );
 }

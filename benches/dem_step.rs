@@ -7,15 +7,22 @@
 //! cell order, so that data moves each time). Bookkeeping share of the step =
 //! (`schedule_only` + `renumber_2500` / 2 / sort_every) / `contacts_2500`.
 //!
+//! `agglomerates_2500`: one measurement of the agglomerates of the settled bed (union-find over
+//! its touching pairs and the side-wall contacts); a diagnostics sample takes six (one per
+//! column), so their share of the run is 6 x `agglomerates_2500` / (steps per sample x
+//! `contacts_2500`).
+//!
 //! `cargo bench --bench dem_step`
 
 use bevy_ecs::prelude::*;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::path::Path;
 use triboflow::scenario::Scenario;
+use triboflow::systems::contact::WallContactHistory;
+use triboflow::systems::diagnostics::Agglomerates;
 use triboflow::systems::neighbour::{CellGrid, NeighbourList};
 use triboflow::systems::renumber::{Permutation, renumber_world};
-use triboflow::systems::state::{Clock, ContactStats, Particles};
+use triboflow::systems::state::{Clock, ContactStats, Particles, Wall, Walls};
 use triboflow::{Registry, Simulation};
 
 fn bed() -> Option<Simulation> {
@@ -55,11 +62,26 @@ fn dem_step(c: &mut Criterion) {
         )
             .chain(),
     );
+    // The settled bed's contacts, found by a contact pass (whether or not the step benches ran).
+    sim.step();
     let world = &mut sim.world;
     group.bench_function("schedule_only", |b| {
         b.iter(|| {
             schedule.run(world);
             world.resource_mut::<Clock>().step += 1;
+        })
+    });
+    group.bench_function("agglomerates_2500", |b| {
+        let walls = &world.resource::<Walls>().walls;
+        let p = world.resource::<Particles>();
+        let list = world.resource::<NeighbourList>();
+        let wall_history = world.resource::<WallContactHistory>();
+        b.iter(|| {
+            Agglomerates::measure(
+                p,
+                list.touching_pairs(),
+                wall_history.touching(walls, Wall::is_side),
+            )
         })
     });
     let reversed = Permutation::new((0..n as u32).rev().collect());

@@ -80,7 +80,7 @@ fn dem_step(c: &mut Criterion) {
             Agglomerates::measure(
                 p,
                 list.touching_pairs(),
-                wall_history.touching(walls, Wall::is_side),
+                wall_history.touching(walls, Wall::is_side).map(|(i, _)| i),
             )
         })
     });

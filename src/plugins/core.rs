@@ -57,7 +57,8 @@ fn agglomerates(w: &World) -> diag::Agglomerates {
         w.resource::<Particles>(),
         w.resource::<NeighbourList>().touching_pairs(),
         w.resource::<WallContactHistory>()
-            .touching(walls, Wall::is_side),
+            .touching(walls, Wall::is_side)
+            .map(|(i, _)| i),
     )
 }
 

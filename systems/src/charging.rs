@@ -186,9 +186,52 @@ impl CondenserCharging {
         1.0 - self.k_s * area * self.xi * self.z_pw / (EPSILON_0 * surface_area(radius))
     }
 
-    /// Moves charge for one contact event of particle `i` with `partner` over the area `ds`.
-    /// Charge into a conducting wall goes to `ledger.to_ground`; non-conducting walls exchange
-    /// nothing.
+    /// Charge dq \[C\] that one contact event of particle `i` with `partner` over the area `ds`
+    /// moves away from i (into particle j, or into a conducting wall; 0 for an insulating wall),
+    /// with the charges `charge` (by particle index) before it.
+    #[inline]
+    pub fn event_charge(
+        &self,
+        p: &Particles,
+        charge: &[f64],
+        walls: &Walls,
+        i: usize,
+        partner: Partner,
+        ds: f64,
+    ) -> f64 {
+        let area_i = surface_area(p.radius[i]);
+        match partner {
+            Partner::Particle(j) => {
+                let j = j as usize;
+                self.pair_transfer(
+                    ds,
+                    p.work_function[i],
+                    charge[i],
+                    area_i,
+                    p.work_function[j],
+                    charge[j],
+                    surface_area(p.radius[j]),
+                )
+            }
+            Partner::Wall(w) => {
+                let wall = &walls.walls[w as usize];
+                if !wall.conductive {
+                    return 0.0;
+                }
+                self.wall_transfer(
+                    ds,
+                    p.work_function[i],
+                    charge[i],
+                    area_i,
+                    wall.material.work_function,
+                )
+            }
+        }
+    }
+
+    /// Moves charge for one contact event of particle `i` with `partner` over the area `ds`
+    /// ([`Self::event_charge`]). Charge into a conducting wall goes to `ledger.to_ground`;
+    /// non-conducting walls exchange nothing.
     #[inline]
     pub fn transfer(
         &self,
@@ -199,39 +242,23 @@ impl CondenserCharging {
         partner: Partner,
         ds: f64,
     ) {
+        let dq = self.event_charge(p, &p.charge, walls, i, partner, ds);
         let area_i = surface_area(p.radius[i]);
         match partner {
             Partner::Particle(j) => {
                 let j = j as usize;
-                let area_j = surface_area(p.radius[j]);
-                let dq = self.pair_transfer(
-                    ds,
-                    p.work_function[i],
-                    p.charge[i],
-                    area_i,
-                    p.work_function[j],
-                    p.charge[j],
-                    area_j,
-                );
                 p.charge[i] -= dq;
                 p.charge[j] += dq;
                 if self.breakdown {
+                    let area_j = surface_area(p.radius[j]);
                     ledger.dissipated +=
                         self.cap(&mut p.charge[i], area_i) + self.cap(&mut p.charge[j], area_j);
                 }
             }
             Partner::Wall(w) => {
-                let wall = &walls.walls[w as usize];
-                if !wall.conductive {
+                if !walls.walls[w as usize].conductive {
                     return;
                 }
-                let dq = self.wall_transfer(
-                    ds,
-                    p.work_function[i],
-                    p.charge[i],
-                    area_i,
-                    wall.material.work_function,
-                );
                 p.charge[i] -= dq;
                 ledger.to_ground += dq;
                 if self.breakdown {
@@ -317,6 +344,169 @@ pub fn condenser_charging(
     let (p, ledger) = (&mut *particles, &mut *ledger);
     model.apply_events(&events, &walls, p, ledger);
     model.relax(clock.dt, p, ledger);
+}
+
+/// Charge moved by contacts, booked by how long each contact lasted: a measurement (not a
+/// system of the step) that tells impacts from sustained contacts. [`Self::begin`] notes the
+/// contacts already touching (their durations are unknown); then call [`Self::before_step`] and
+/// [`Self::after_step`] around each step of a run with `condenser_charging` (per-collision
+/// timing). A contact lasts from the first step whose contact pass finds it touching to the step
+/// in which it ends (an entry of [`ContactEvents::ended`]): `end - start` steps. The charge it
+/// moved is replayed from the charges before the step in event order, exactly as
+/// [`CondenserCharging::apply_events`] moves it (no breakdown cap, no relaxation), and
+/// [`Self::replay_error`] holds the largest difference from the particles' charges.
+#[derive(Clone, Debug, Default)]
+pub struct ChargeByDuration {
+    /// Upper edges of the duration bins \[s\], ascending; one more bin holds the longer contacts.
+    pub edges: Vec<f64>,
+    /// |dq| moved by the contacts of each bin \[C\].
+    pub moved: Vec<f64>,
+    /// Contacts that ended, per bin.
+    pub contacts: Vec<u64>,
+    /// |dq| moved by contacts already touching when the measurement began (durations unknown).
+    pub moved_before_start: f64,
+    /// Largest |replayed - actual| charge after a step \[C\] (0 when the replay is exact).
+    pub replay_error: f64,
+    /// Step each ongoing contact was first seen touching (`None`: touching at the start), by
+    /// (particle id, partner id) with partner id = particle id or `u64::MAX - wall`.
+    started: std::collections::HashMap<(u64, u64), Option<u64>>,
+    /// Charge and id of each particle before the step, by index.
+    before: Vec<(u64, f64)>,
+}
+
+impl ChargeByDuration {
+    /// A measurement with duration bins of upper edges `edges` \[s\].
+    pub fn new(edges: Vec<f64>) -> Self {
+        let bins = edges.len() + 1;
+        ChargeByDuration {
+            edges,
+            moved: vec![0.0; bins],
+            contacts: vec![0; bins],
+            ..Default::default()
+        }
+    }
+
+    /// Notes the contacts touching now, by the particle pairs (i, j) and (particle, wall)
+    /// pairs touching: their durations are unknown, their charge goes to `moved_before_start`.
+    pub fn begin(
+        &mut self,
+        p: &Particles,
+        touching_pairs: impl Iterator<Item = (usize, usize)>,
+        touching_walls: impl Iterator<Item = (usize, usize)>,
+    ) {
+        self.note_touching(p, touching_pairs, touching_walls, None);
+    }
+
+    /// Remembers the charges before a step.
+    pub fn before_step(&mut self, p: &Particles) {
+        self.before.clear();
+        self.before
+            .extend(p.id.iter().copied().zip(p.charge.iter().copied()));
+    }
+
+    /// Books the contacts that ended in step `step` (the step just taken, counted from 1) and
+    /// notes the ones now touching; `dt` \[s\] converts steps to durations.
+    #[allow(clippy::too_many_arguments)]
+    pub fn after_step(
+        &mut self,
+        model: &CondenserCharging,
+        p: &Particles,
+        walls: &Walls,
+        events: &ContactEvents,
+        touching_pairs: impl Iterator<Item = (usize, usize)>,
+        touching_walls: impl Iterator<Item = (usize, usize)>,
+        step: u64,
+        dt: f64,
+    ) {
+        // The charges before the step in this step's particle order (a list build may have
+        // renumbered the particles).
+        let mut charge: Vec<f64> = if self.before.iter().map(|b| b.0).eq(p.id.iter().copied()) {
+            self.before.iter().map(|b| b.1).collect()
+        } else {
+            let by_id: std::collections::HashMap<u64, f64> = self.before.iter().copied().collect();
+            p.id.iter().map(|id| by_id[id]).collect()
+        };
+        for e in &events.ended {
+            let i = e.i as usize;
+            let dq = model.event_charge(
+                p,
+                &charge,
+                walls,
+                i,
+                e.partner,
+                model.area_scale * e.max_area,
+            );
+            charge[i] -= dq;
+            if let Partner::Particle(j) = e.partner {
+                charge[j as usize] += dq;
+            }
+            match self.started.remove(&contact_key(p, i, e.partner)) {
+                Some(Some(start)) => {
+                    let duration = (step - start) as f64 * dt;
+                    let bin = self
+                        .edges
+                        .iter()
+                        .take_while(|&&edge| duration > edge)
+                        .count();
+                    self.moved[bin] += dq.abs();
+                    self.contacts[bin] += 1;
+                }
+                _ => self.moved_before_start += dq.abs(),
+            }
+        }
+        let error = charge
+            .iter()
+            .zip(&p.charge)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        self.replay_error = self.replay_error.max(error);
+        self.note_touching(p, touching_pairs, touching_walls, Some(step));
+    }
+
+    /// Records `start` for every touching contact not yet recorded.
+    fn note_touching(
+        &mut self,
+        p: &Particles,
+        touching_pairs: impl Iterator<Item = (usize, usize)>,
+        touching_walls: impl Iterator<Item = (usize, usize)>,
+        start: Option<u64>,
+    ) {
+        let pairs = touching_pairs.map(|(i, j)| (i, Partner::Particle(j as u32)));
+        let walls = touching_walls.map(|(i, w)| (i, Partner::Wall(w as u16)));
+        for (i, partner) in pairs.chain(walls) {
+            self.started
+                .entry(contact_key(p, i, partner))
+                .or_insert(start);
+        }
+    }
+
+    /// Share of the booked |dq| (contacts of known duration) moved by contacts longer than
+    /// `duration` \[s\] (which must be one of the edges).
+    pub fn share_longer_than(&self, duration: f64) -> f64 {
+        let k = self
+            .edges
+            .iter()
+            .take_while(|&&edge| edge <= duration)
+            .count();
+        let total: f64 = self.moved.iter().sum();
+        if total > 0.0 {
+            self.moved[k..].iter().sum::<f64>() / total
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The key of a contact in [`ChargeByDuration`]: the two particle ids, ascending, or the particle
+/// id and `u64::MAX - wall`.
+fn contact_key(p: &Particles, i: usize, partner: Partner) -> (u64, u64) {
+    match partner {
+        Partner::Particle(j) => {
+            let (a, b) = (p.id[i], p.id[j as usize]);
+            (a.min(b), a.max(b))
+        }
+        Partner::Wall(w) => (p.id[i], u64::MAX - w as u64),
+    }
 }
 
 /// Total positive charge sum(q > 0) \[C\].

@@ -263,19 +263,18 @@ impl WallContactHistory {
         }
     }
 
-    /// The particles touching one of `walls` chosen by `which` (a particle once per wall it
-    /// touches), ascending.
+    /// The (particle, wall) pairs touching, of the walls chosen by `which`, ascending.
     pub fn touching<'a>(
         &'a self,
         walls: &'a [Wall],
         which: impl Fn(&Wall) -> bool + 'a,
-    ) -> impl Iterator<Item = usize> + 'a {
+    ) -> impl Iterator<Item = (usize, usize)> + 'a {
         let nw = walls.len().max(1);
         self.history
             .iter()
             .enumerate()
             .filter(move |(k, h)| h.max_area > 0.0 && which(&walls[k % nw]))
-            .map(move |(k, _)| k / nw)
+            .map(move |(k, _)| (k / nw, k % nw))
     }
 
     /// Lists the pairs that can touch before the next list build (see `near`).

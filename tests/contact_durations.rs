@@ -35,7 +35,7 @@ fn impacts_and_sustained_contacts_are_booked_apart() {
     let mut sim = case.build(dir.path());
     let dt = sim.clock().dt;
     let mut ledger = ChargeByDuration::new(vec![1e-6, 1e-5]);
-    let mut step = |sim: &mut triboflow::Simulation, ledger: &mut ChargeByDuration| {
+    let step = |sim: &mut triboflow::Simulation, ledger: &mut ChargeByDuration| {
         ledger.before_step(sim.particles());
         sim.step();
         let w = &sim.world;

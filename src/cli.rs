@@ -120,6 +120,9 @@ enum Command {
         /// Times [s] of the charge maps and bed pictures (comma separated).
         #[arg(long, value_delimiter = ',')]
         times: Option<Vec<f64>>,
+        /// A time window FROM,TO [s]: adds the table of every observable's mean ± sd over it.
+        #[arg(long, value_delimiter = ',', num_args = 2)]
+        window: Option<Vec<f64>>,
     },
     /// Minimum fluidization velocity of a gas-ramp run (e.g. scenarios/pei2016/umf_ramp.ron):
     /// writes RUN_DIR/umf.csv and RUN_DIR/umf.png and prints U_mf of both legs.
@@ -321,11 +324,19 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             run_dirs,
             out,
             times,
+            window,
         } => {
+            let window = match window.as_deref() {
+                Some(&[from, to]) if from < to => Some((from, to)),
+                Some(w) => {
+                    anyhow::bail!("--window: expected FROM,TO with FROM < TO [s], got {w:?}")
+                }
+                None => None,
+            };
             let summary = crate::report::write_report(
                 &run_dirs,
                 &out,
-                &crate::report::ReportOptions { times },
+                &crate::report::ReportOptions { times, window },
             )?;
             say(format_args!("{summary:?}"))?;
             Ok(())

@@ -249,7 +249,7 @@ pub fn study(dir: &Path, registry: &Arc<Registry>, opts: &StudyOptions) -> Resul
     crate::report::write_report(
         &dirs,
         &opts.report,
-        &crate::report::ReportOptions { times: None },
+        &crate::report::ReportOptions::default(),
     )?;
     lines.push(format!(
         "report: {}",

@@ -274,8 +274,17 @@ fn requested_times_pick_nearest_frames() {
     let out = tmp.path().join("report");
     let opts = ReportOptions {
         times: Some(vec![0.0, 0.21]),
+        window: Some((0.15, 0.35)),
     };
     write_report(&runs, &out, &opts).unwrap();
+    // The window 0.15-0.35 s holds the samples at 0.2 and 0.3 s: pressure drop 750 and 800 Pa,
+    // mean 775, sample standard deviation 25 sqrt(2) = 35.36.
+    let md = fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        md.contains("## 0.15 s to 0.35 s: mean ± standard deviation"),
+        "{md}"
+    );
+    assert!(md.contains("| pressure drop [Pa] | 775 ± 35.36 |"), "{md}");
     assert_png(&out.join("tribo_charge_density_0.2s.png"));
     assert_png(&out.join("tribo_bed_0.2s.png"));
     assert!(!out.join("tribo_bed_0.4s.png").exists());

@@ -361,6 +361,7 @@ fn report_draws_the_charge_maps_of_a_run() {
         &out,
         &triboflow::report::ReportOptions {
             times: Some(vec![2e-4, 4e-4]),
+            ..Default::default()
         },
     )
     .unwrap();

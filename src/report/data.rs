@@ -276,17 +276,19 @@ impl TimeSeries {
         )
     }
 
-    /// Mean and sample standard deviation of column `name` over the samples of the last
-    /// `seconds` of the run (t >= t_last - seconds), non-finite values skipped; `None` if the
-    /// run has no such column or no finite sample there (sd 0 for a single sample).
-    pub(super) fn last_window(&self, name: &str, seconds: f64) -> Option<(f64, f64)> {
-        let points = self.points(name)?;
-        let t_last = points.last()?.0;
-        let values: Vec<f64> = points
+    /// Mean and sample standard deviation of column `name` over the samples with
+    /// `from <= t <= to` \[s\], non-finite values skipped; `None` if the run has no such column
+    /// or no finite sample there (sd 0 for a single sample).
+    pub(super) fn window(&self, name: &str, from: f64, to: f64) -> Option<(f64, f64)> {
+        let values: Vec<f64> = self
+            .points(name)?
             .iter()
-            .filter(|(t, _)| *t >= t_last - seconds)
+            .filter(|(t, _)| (from..=to).contains(t))
             .map(|&(_, v)| v)
             .collect();
+        if values.is_empty() {
+            return None;
+        }
         let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n;
         let variance = if values.len() > 1 {

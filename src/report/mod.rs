@@ -22,6 +22,8 @@ pub struct ReportOptions {
     /// is drawn); `None`: the run's middle and last snapshot/map (also used for a run whose
     /// `index.csv` is missing, as its frame times are then unknown).
     pub times: Option<Vec<f64>>,
+    /// A window (from, to) \[s\]: the summary adds every observable's mean ± sd over it.
+    pub window: Option<(f64, f64)>,
 }
 
 /// What [`write_report`] did.
@@ -173,7 +175,10 @@ pub fn write_report(
 
     md.push_str("\n## End-of-run values\n\n");
     md.push_str(&end_of_run_table(&runs));
-    md.push_str(&last_second_table(&runs));
+    md.push_str(&statistics_table(&runs, None));
+    if let Some(window) = opts.window {
+        md.push_str(&statistics_table(&runs, Some(window)));
+    }
 
     set_up_figure(&runs, out, &mut md, &mut summary)?;
 
@@ -499,14 +504,30 @@ fn end_of_run_table(runs: &[Run]) -> String {
 }
 
 /// The Markdown table of the mean ± sample standard deviation of the [`STATISTICS`] columns
-/// over each run's last simulated second (the samples with t >= t_end - 1 s), one row per
-/// column that at least one run has.
-fn last_second_table(runs: &[Run]) -> String {
-    let stats = |run: &Run, column: &str| run.series.as_ref()?.last_window(column, 1.0);
-    let mut md = String::from(
-        "\n## Last second: mean ± standard deviation\n\nOver the samples of each run's last \
-         simulated second (t >= t_end - 1 s; the whole run if shorter).\n\n| quantity |",
-    );
+/// over `window` (from, to) \[s\], or over each run's last simulated second (the samples with
+/// t >= t_end - 1 s) if `None`; one row per column that at least one run has.
+fn statistics_table(runs: &[Run], window: Option<(f64, f64)>) -> String {
+    let stats = |run: &Run, column: &str| {
+        let series = run.series.as_ref()?;
+        match window {
+            Some((from, to)) => series.window(column, from, to),
+            None => series.window(
+                column,
+                series.points(column)?.last()?.0 - 1.0,
+                f64::INFINITY,
+            ),
+        }
+    };
+    let heading = match window {
+        Some((from, to)) => format!(
+            "\n## {from} s to {to} s: mean ± standard deviation\n\nOver the samples with {from} \
+             s <= t <= {to} s.\n\n| quantity |"
+        ),
+        None => "\n## Last second: mean ± standard deviation\n\nOver the samples of each run's \
+                 last simulated second (t >= t_end - 1 s; the whole run if shorter).\n\n| quantity |"
+            .to_string(),
+    };
+    let mut md = heading;
     for run in runs {
         md.push_str(&format!(" {} |", run.name));
     }

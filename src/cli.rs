@@ -121,7 +121,7 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         times: Option<Vec<f64>>,
         /// A time window FROM,TO [s]: adds the table of every observable's mean ± sd over it.
-        #[arg(long, value_delimiter = ',', num_args = 2)]
+        #[arg(long, value_delimiter = ',')]
         window: Option<Vec<f64>>,
     },
     /// Minimum fluidization velocity of a gas-ramp run (e.g. scenarios/pei2016/umf_ramp.ron):

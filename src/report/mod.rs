@@ -582,8 +582,18 @@ fn when(frame: &Frame) -> String {
     }
 }
 
-/// `t` \[s\] with 6 decimals, trailing zeros dropped.
+/// `t` \[s\] to 5 significant digits, trailing zeros dropped (a snapshot at step k has t = k dt,
+/// 0.999999 s for the requested 1 s: shown as `1`).
 fn trimmed_time(t: f64) -> String {
-    let s = format!("{t:.6}");
-    s.trim_end_matches('0').trim_end_matches('.').to_string()
+    let decimals = if t > 0.0 {
+        (4 - t.log10().floor() as i32).clamp(0, 12) as usize
+    } else {
+        0
+    };
+    let s = format!("{t:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
 }

@@ -158,13 +158,34 @@ pub fn load_scenario(
             .scenario
             .set(s, registry)
             .map_err(anyhow::Error::msg)?;
+        // The file was valid: what fails now is this override's fault.
+        loaded
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--set `{s}`: {}", e.message))?;
     }
     if let Some(t) = until {
-        loaded.scenario.duration = t;
+        apply_until(&mut loaded, t)?;
     }
-    loaded.validate()?;
     crate::study::require_particle_file(&loaded, registry, Path::new("runs"))?;
     Ok(loaded)
+}
+
+/// Sets the end time of `--until`: a finite time > 0 \[s\], else an error naming the flag.
+pub fn apply_until(loaded: &mut LoadedScenario, t: f64) -> Result<()> {
+    if !(t.is_finite() && t > 0.0) {
+        bail!("--until {t}: expected a finite simulated end time > 0 [s]");
+    }
+    loaded.scenario.duration = t;
+    loaded
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--until {t}: {}", e.message))
+}
+
+/// Prints the scenario's warnings ([`LoadedScenario::warnings`]) to stderr.
+fn warn(loaded: &LoadedScenario) {
+    for w in loaded.warnings() {
+        eprintln!("warning: {w}");
+    }
 }
 
 /// Writes one line to stdout; unlike `println!`, a closed pipe is an error (which ends the
@@ -186,8 +207,12 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             quiet,
         } => {
             let mut loaded = load_scenario(&file, &set, until, registry)?;
+            warn(&loaded);
             absolutize_paths(&mut loaded);
-            let dir = out.unwrap_or_else(|| PathBuf::from("runs").join(&loaded.scenario.name));
+            let dir = match out {
+                Some(dir) => dir,
+                None => default_run_dir(&loaded)?,
+            };
             if dir.join("checkpoint.bin").exists() && !overwrite {
                 bail!(
                     "{} already holds a run (checkpoint.bin): `triboflow resume {}` continues it, --overwrite replaces it",
@@ -195,11 +220,13 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
                     dir.display()
                 );
             }
+            prepare_run_dir(&dir, &loaded.scenario.name, overwrite)?;
             let mut sim = Simulation::new(&loaded)?;
             execute(&mut sim, &dir, threads, quiet)
         }
         Command::Check { file, set } => {
             let loaded = load_scenario(&file, &set, None, registry)?;
+            warn(&loaded);
             let sim = Simulation::new(&loaded)?;
             let c = sim.clock();
             say(format_args!(
@@ -327,7 +354,7 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
                 &out,
                 &crate::report::ReportOptions { times },
             )?;
-            say(format_args!("{summary:?}"))?;
+            say(summary.to_string().trim_end())?;
             Ok(())
         }
         Command::Umf { run_dir } => {
@@ -366,17 +393,133 @@ pub fn umf(run_dir: &Path) -> Result<String> {
     ))
 }
 
+/// `runs/<name>`, the run directory of a scenario run without `--out`; refused for a name that
+/// would write elsewhere (empty, absolute, or with a `..` component).
+pub fn default_run_dir(loaded: &LoadedScenario) -> Result<PathBuf> {
+    let name = &loaded.scenario.name;
+    let path = Path::new(name);
+    let escapes = name.trim().is_empty()
+        || path.is_absolute()
+        || path.has_root()
+        || path
+            .components()
+            .any(|c| !matches!(c, std::path::Component::Normal(_)));
+    if escapes {
+        return Err(loaded
+            .error_at(
+                "name",
+                format!(
+                    "name `{name}` would not name a folder inside runs/ (it is empty, absolute or has `..` or `.`): give the run a plain name or choose the directory with --out"
+                ),
+            )
+            .into());
+    }
+    Ok(PathBuf::from("runs").join(path))
+}
+
+/// The scenario name in a run directory's `scenario.ron` (its first `name: "..."`), if any.
+fn run_dir_scenario_name(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("scenario.ron")).ok()?;
+    let rest = &text[text.find("name:")? + 5..];
+    let start = rest.find('"')? + 1;
+    let end = start + rest[start..].find('"')?;
+    Some(rest[start..end].to_string())
+}
+
+/// The files and folders a run writes into its directory (all that `--overwrite` removes).
+pub const RUN_FILES: [&str; 10] = [
+    "scenario.ron",
+    "timeseries.csv",
+    "final_state.csv",
+    "checkpoint.bin",
+    "summary.txt",
+    "run_log.csv",
+    "umf.csv",
+    "umf.png",
+    "snapshots",
+    "maps",
+];
+
+/// Readies `dir` for a new run of scenario `name`: a missing or empty directory is used as it
+/// is; one that holds a run of the same scenario (by its `scenario.ron`) that has no checkpoint
+/// is run into again; with `overwrite`, a directory that holds a run (of any scenario) has that
+/// run's files ([`RUN_FILES`]) removed first, so no stale snapshot stays in its indexes. Any
+/// other non-empty directory is refused: it is not a run directory and is never cleared.
+pub fn prepare_run_dir(dir: &Path, name: &str, overwrite: bool) -> Result<()> {
+    let Ok(mut entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    if entries.next().is_none() {
+        return Ok(());
+    }
+    let scenario_name = run_dir_scenario_name(dir);
+    let is_run = scenario_name.is_some() || dir.join("checkpoint.bin").exists();
+    if overwrite && is_run {
+        for f in RUN_FILES {
+            let path = dir.join(f);
+            let removed = if path.is_dir() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            match removed {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(e).with_context(|| format!("removing {}", path.display()));
+                }
+                _ => {}
+            }
+        }
+        return Ok(());
+    }
+    match scenario_name {
+        Some(n) if n == name => Ok(()),
+        Some(n) => bail!(
+            "{} holds a run of scenario `{n}`, not `{name}`: choose another --out, or replace it with --overwrite",
+            dir.display()
+        ),
+        None if is_run => Ok(()),
+        None => bail!(
+            "{} is not empty and holds no triboflow run (no scenario.ron): choose another --out",
+            dir.display()
+        ),
+    }
+}
+
 /// Rebuilds the simulation of a run directory from its checkpoint.
 pub fn resume_simulation(
     run_dir: &Path,
     until: Option<f64>,
     registry: &Arc<Registry>,
 ) -> Result<Simulation> {
+    if !run_dir.join("checkpoint.bin").exists() {
+        let start = if run_dir.join("scenario.ron").exists() {
+            format!(
+                "start it with `triboflow run {} --out {}` (--overwrite replaces what is there)",
+                run_dir.join("scenario.ron").display(),
+                run_dir.display()
+            )
+        } else {
+            "start a run with `triboflow run SCENARIO --out DIR`".to_string()
+        };
+        bail!(
+            "{} holds no checkpoint.bin, so there is nothing to resume: {start}",
+            run_dir.display()
+        );
+    }
     let ckpt = crate::checkpoint::Checkpoint::read(&run_dir.join("checkpoint.bin"))?;
     let file = run_dir.join("checkpoint.bin").display().to_string();
     let mut loaded = Scenario::parse(&ckpt.scenario, &file, run_dir.to_path_buf(), registry)?;
+    if let Some(name) = run_dir_scenario_name(run_dir)
+        && name != loaded.scenario.name
+    {
+        bail!(
+            "{file} is a checkpoint of scenario `{}`, but {} is of scenario `{name}`: it does not belong to this run directory",
+            loaded.scenario.name,
+            run_dir.join("scenario.ron").display()
+        );
+    }
     if let Some(t) = until {
-        loaded.scenario.duration = t;
+        apply_until(&mut loaded, t)?;
     }
     Simulation::resume(&loaded, &ckpt.state).context("restoring the checkpoint")
 }

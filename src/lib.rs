@@ -5,6 +5,7 @@
 
 pub mod checkpoint;
 pub mod cli;
+pub mod health;
 pub mod output;
 pub mod plugins;
 pub mod registry;

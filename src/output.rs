@@ -87,8 +87,43 @@ pub fn read_particles_csv(
     species: &SpeciesTable,
     default_species: Option<&str>,
 ) -> Result<Particles> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(read_particles_csv_lines(path, species, default_species)?.0)
+}
+
+/// Reads a text file for a reader that names its lines: refuses with a clear message a file
+/// that is not UTF-8 (naming the line and the byte) or that starts with a UTF-8 byte-order mark.
+pub fn read_text(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    text_of(&bytes).map_err(|e| anyhow::anyhow!("{}:{e}", path.display()))
+}
+
+/// `bytes` as UTF-8 text without a byte-order mark; the error is `LINE: message`.
+pub fn text_of(bytes: &[u8]) -> std::result::Result<String, String> {
+    if bytes.starts_with(&[0xEF, 0xBB, 0xBF]) {
+        return Err(
+            "1: the file starts with a UTF-8 byte-order mark (bytes EF BB BF); save it as UTF-8 without one"
+                .into(),
+        );
+    }
+    String::from_utf8(bytes.to_vec()).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let line = 1 + bytes[..at].iter().filter(|&&b| b == b'\n').count();
+        format!(
+            "{line}: not UTF-8 text (byte 0x{:02X} at offset {at}); save the file as UTF-8",
+            bytes[at]
+        )
+    })
+}
+
+/// [`read_particles_csv`], also returning the file line (1-based) of every particle, in order.
+/// Refuses a value that is not a finite number, an id that is not a non-negative integer, a
+/// repeated id and a row with fewer columns than the header (a truncated file).
+pub fn read_particles_csv_lines(
+    path: &Path,
+    species: &SpeciesTable,
+    default_species: Option<&str>,
+) -> Result<(Particles, Vec<usize>)> {
+    let text = read_text(path)?;
     let mut lines = text.lines().enumerate();
     let header: Vec<&str> = lines
         .next()
@@ -129,23 +164,41 @@ pub fn read_particles_csv(
         opt("charge"),
     );
     let mut p = Particles::default();
+    let mut rows = Vec::new();
+    let mut first_line_of_id = std::collections::HashMap::new();
     for (k, line) in lines {
         if line.trim().is_empty() {
             continue;
         }
         let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if cells.len() < header.len() {
+            bail!(
+                "{}:{}: {} columns, the header has {} (a truncated file?)",
+                path.display(),
+                k + 1,
+                cells.len(),
+                header.len()
+            );
+        }
         let num = |c: usize| -> Result<f64> {
-            let cell = cells
-                .get(c)
-                .with_context(|| format!("{}:{}: too few columns", path.display(), k + 1))?;
-            cell.parse::<f64>().with_context(|| {
+            let cell = cells[c];
+            let value = cell.parse::<f64>().with_context(|| {
                 format!(
                     "{}:{}: `{cell}` is not a number (column `{}`)",
                     path.display(),
                     k + 1,
                     header[c]
                 )
-            })
+            })?;
+            if !value.is_finite() {
+                bail!(
+                    "{}:{}: `{cell}` in column `{}` is not finite (every value must be a finite number)",
+                    path.display(),
+                    k + 1,
+                    header[c]
+                );
+            }
+            Ok(value)
         };
         let vec3 = |cs: [Option<usize>; 3]| -> Result<DVec3> {
             Ok(match cs {
@@ -155,14 +208,28 @@ pub fn read_particles_csv(
         };
         let kind = match sp_c {
             Some(c) => {
-                let name = cells.get(c).copied().unwrap_or("");
+                let name = cells[c];
                 species_index(name).with_context(|| {
                     format!("{}:{}: unknown species `{name}`", path.display(), k + 1)
                 })?
             }
             None => default_kind,
         };
-        let id = num(id_c)? as u64;
+        let id = cells[id_c].parse::<u64>().map_err(|_| {
+            anyhow::anyhow!(
+                "{}:{}: id `{}` is not a non-negative integer",
+                path.display(),
+                k + 1,
+                cells[id_c]
+            )
+        })?;
+        if let Some(first) = first_line_of_id.insert(id, k + 1) {
+            bail!(
+                "{}:{}: id {id} is used again (first at line {first}); ids must be unique",
+                path.display(),
+                k + 1
+            );
+        }
         let radius = num(r_c)?;
         if radius <= 0.0 {
             bail!("{}:{}: radius must be > 0", path.display(), k + 1);
@@ -180,11 +247,12 @@ pub fn read_particles_csv(
         if let Some(c) = q_c {
             p.charge[i] = num(c)?;
         }
+        rows.push(k + 1);
     }
     if p.is_empty() {
         bail!("{}: no particles", path.display());
     }
-    Ok(p)
+    Ok((p, rows))
 }
 
 /// The particles as a legacy ASCII VTK polydata file (points with radius, velocity, angular

@@ -40,6 +40,9 @@ pub trait SystemPlugin:
     const PARAMS: &'static [ParamDoc];
     /// Systems that must be listed in the same scenario.
     const REQUIRES: &'static [&'static str] = &[];
+    /// May a scenario list the system more than once (each entry installing its own copy)?
+    /// A scenario that lists a system twice is refused unless it says so.
+    const REPEATABLE: bool = false;
     /// Range checks; the message names the parameter and what was expected.
     fn validate(&self) -> Result<(), String> {
         Ok(())
@@ -53,6 +56,7 @@ pub trait DynPlugin: erased_serde::Serialize + Debug + Send + Sync {
     fn name(&self) -> &'static str;
     fn step(&self) -> StepSet;
     fn requires(&self) -> &'static [&'static str];
+    fn repeatable(&self) -> bool;
     fn install(&self, ctx: &mut Install) -> Result<()>;
     fn clone_box(&self) -> Box<dyn DynPlugin>;
     fn as_any(&self) -> &dyn Any;
@@ -69,6 +73,9 @@ impl<P: SystemPlugin> DynPlugin for P {
     }
     fn requires(&self) -> &'static [&'static str] {
         P::REQUIRES
+    }
+    fn repeatable(&self) -> bool {
+        P::REPEATABLE
     }
     fn install(&self, ctx: &mut Install) -> Result<()> {
         SystemPlugin::install(self, ctx)

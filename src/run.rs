@@ -2,10 +2,11 @@
 //! writes the run directory (see [`crate::output`]) with progress on the terminal.
 
 use crate::checkpoint::Checkpoint;
+use crate::health::{BlowUp, CHECK_EVERY, Health};
 use crate::output::{particles_csv, particles_vtk, timeseries_csv, write_atomic};
 use crate::scenario::StopCondition;
 use crate::simulation::Simulation;
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -126,10 +127,35 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
     let n = sim.particles().len() as f64;
     let bar = progress_bar(opts, end_step, start_step);
     let started = Instant::now();
-    let (mut last_checkpoint, mut last_flush, mut last_report) =
+    let (mut last_checkpoint_at, mut last_flush, mut last_report) =
         (Instant::now(), Instant::now(), Instant::now());
     let mut rows = sim.timeseries().rows.len();
     let mut reason = "reached the end time".to_string();
+    let log = InvocationLog::start(dir, start_step as f64 * dt, opts.threads);
+    // The row of this invocation as of its latest checkpoint: kept if the process is killed.
+    let log_at_checkpoint = |sim: &Simulation| {
+        let steps = sim.clock().step - start_step;
+        let wall = started.elapsed().as_secs_f64();
+        log.write(&RunSummary {
+            dir: dir.0.clone(),
+            steps,
+            simulated_time: sim.clock().time(),
+            wall_seconds: wall,
+            particle_steps_per_second: steps as f64 * n / wall.max(1e-9),
+            reason: "ended after its last checkpoint (killed, or still running)".into(),
+        })
+    };
+    let mut health = Health::new(sim);
+    // The step of the checkpoint the run directory holds: the one resumed from, none yet for a
+    // new run. A blown-up state is never written over it.
+    let mut last_checkpoint = (start_step > 0).then_some(start_step);
+    let blown_up = |sim: &Simulation, b: Box<BlowUp>, last_checkpoint: Option<u64>| {
+        bar.finish_and_clear();
+        stop_blown_up(sim, dir, &log, &b, (started, start_step), last_checkpoint)
+    };
+    if let Err(b) = health.check(sim) {
+        return blown_up(sim, b, last_checkpoint);
+    }
     if start_step == 0 && (snapshot_every.is_some() || snapshot_due(0)) {
         dir.write_snapshot(sim)?;
     }
@@ -143,14 +169,24 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         }
         sim.step();
         let step = sim.clock().step;
-        if snapshot_due(step) {
+        let snapshot_now = snapshot_due(step);
+        let checkpoint_due = out.checkpoint_steps.is_some_and(|k| step.is_multiple_of(k));
+        let new_rows = sim.timeseries().rows.len();
+        // Every output and stop condition below sees only a checked state (crate::health).
+        if (snapshot_now || checkpoint_due || new_rows != rows || step.is_multiple_of(CHECK_EVERY))
+            && let Err(b) = health.check(sim)
+        {
+            return blown_up(sim, b, last_checkpoint);
+        }
+        if snapshot_now {
             dir.write_snapshot(sim)?;
         }
-        if out.checkpoint_steps.is_some_and(|k| step.is_multiple_of(k)) {
+        if checkpoint_due {
             dir.write_checkpoint(sim)?;
+            last_checkpoint = Some(step);
             dir.write_timeseries(sim)?;
+            log_at_checkpoint(sim)?;
         }
-        let new_rows = sim.timeseries().rows.len();
         if new_rows != rows {
             rows = new_rows;
             if let Some(why) = stop_reason(sim) {
@@ -158,7 +194,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
                 break;
             }
         }
-        if step.is_multiple_of(1024) {
+        if step.is_multiple_of(CHECK_EVERY) {
             let now = Instant::now();
             if now - last_report > Duration::from_millis(250) {
                 last_report = now;
@@ -170,16 +206,21 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
                     rate
                 ));
             }
-            if now - last_checkpoint > Duration::from_secs_f64(out.checkpoint_minutes * 60.0) {
-                last_checkpoint = now;
+            if now - last_checkpoint_at > Duration::from_secs_f64(out.checkpoint_minutes * 60.0) {
+                last_checkpoint_at = now;
                 dir.write_checkpoint(sim)?;
+                last_checkpoint = Some(step);
                 dir.write_timeseries(sim)?;
+                log_at_checkpoint(sim)?;
             }
             if now - last_flush > Duration::from_secs(30) {
                 last_flush = now;
                 dir.write_timeseries(sim)?;
             }
         }
+    }
+    if let Err(b) = health.check(sim) {
+        return blown_up(sim, b, last_checkpoint);
     }
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
@@ -202,35 +243,107 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         &dir.file("summary.txt"),
         summary_text(sim, &summary).as_bytes(),
     )?;
-    dir.log_invocation(start_step as f64 * dt, &summary, opts.threads)?;
+    log.write(&summary)?;
     Ok(summary)
+}
+
+/// Ends a blown-up run: writes the time series up to the blow-up (its last row may hold the
+/// non-finite values), `summary.txt` and the `run_log.csv` row with the blow-up as the reason,
+/// but neither `final_state.csv` nor a checkpoint, so that `checkpoint.bin` keeps the last good
+/// state; returns the blow-up as the error (the command exits with a failure code).
+fn stop_blown_up(
+    sim: &Simulation,
+    dir: &RunDir,
+    log: &InvocationLog,
+    b: &BlowUp,
+    (started, start_step): (Instant, u64),
+    last_checkpoint: Option<u64>,
+) -> Result<RunSummary> {
+    let wall = started.elapsed().as_secs_f64();
+    let dt = sim.clock().dt;
+    dir.write_timeseries(sim)?;
+    let kept = match last_checkpoint {
+        _ if b.step == start_step => format!(
+            "the state this invocation started from (step {start_step}: its particle file or checkpoint) is already so; nothing was run"
+        ),
+        Some(step) => format!(
+            "{} keeps the last good checkpoint (step {step}, t = {:.6e} s)",
+            dir.file("checkpoint.bin").display(),
+            step as f64 * dt
+        ),
+        None => format!(
+            "no checkpoint was written ({} had not reached its first)",
+            dir.0.display()
+        ),
+    };
+    let summary = RunSummary {
+        dir: dir.0.clone(),
+        steps: b.step - start_step,
+        simulated_time: b.time,
+        wall_seconds: wall,
+        particle_steps_per_second: (b.step - start_step) as f64 * sim.particles().len() as f64
+            / wall.max(1e-9),
+        reason: b.to_string(),
+    };
+    write_atomic(
+        &dir.file("summary.txt"),
+        summary_text(sim, &summary).as_bytes(),
+    )?;
+    log.write(&summary)?;
+    bail!("{b}\n  {kept}")
 }
 
 /// Header of `run_log.csv`: one row per invocation (run, then each resume) of a run directory.
 pub const RUN_LOG_HEADER: &str =
     "from_time,to_time,steps,wall_seconds,particle_steps_per_s,threads,reason";
 
-impl RunDir {
-    /// Appends this invocation to `run_log.csv` (rewritten atomically), so that the wall time of
-    /// a run that was stopped and resumed is the sum of its rows.
-    fn log_invocation(&self, from_time: f64, s: &RunSummary, threads: usize) -> Result<()> {
-        let path = self.file("run_log.csv");
-        let mut log = match std::fs::read_to_string(&path) {
+/// The row of one invocation (run, resume) in `run_log.csv`: the rows of the earlier
+/// invocations, read when it starts, and this one's row, rewritten (atomically) at every
+/// checkpoint and at the end, so that an invocation that is killed keeps a row up to its last
+/// checkpoint and the wall time of a run is the sum of its rows.
+pub struct InvocationLog {
+    path: PathBuf,
+    before: String,
+    from_time: f64,
+    threads: usize,
+}
+
+impl InvocationLog {
+    /// The log of a new invocation in `dir` that starts at simulated time `from_time` [s].
+    pub fn start(dir: &RunDir, from_time: f64, threads: usize) -> Self {
+        let path = dir.file("run_log.csv");
+        let before = match std::fs::read_to_string(&path) {
             Ok(text) if text.starts_with(RUN_LOG_HEADER) => text,
             _ => format!("{RUN_LOG_HEADER}\n"),
         };
-        log += &format!(
-            "{from_time:.9e},{:.9e},{},{:.3},{:.4e},{threads},\"{}\"\n",
+        InvocationLog {
+            path,
+            before,
+            from_time,
+            threads,
+        }
+    }
+
+    /// Writes the earlier rows and this invocation's row as of `s`.
+    pub fn write(&self, s: &RunSummary) -> Result<()> {
+        let row = format!(
+            "{:.9e},{:.9e},{},{:.3},{:.4e},{},\"{}\"\n",
+            self.from_time,
             s.simulated_time,
             s.steps,
             s.wall_seconds,
             s.particle_steps_per_second,
+            self.threads,
             s.reason.replace('"', "'"),
         );
-        write_atomic(&path, log.as_bytes())
+        write_atomic(&self.path, format!("{}{row}", self.before).as_bytes())
     }
 }
 
+/// The first `stop_when` condition that holds, as the run's end reason. The run loop asks only
+/// after the state passed the blow-up check ([`crate::health`]): a NaN velocity, which the
+/// speed maximum would skip, has stopped the run as blown up before, so a blown-up bed is never
+/// taken as settled.
 fn stop_reason(sim: &Simulation) -> Option<String> {
     let t = sim.clock().time();
     sim.scenario.stop_when.iter().find_map(|c| match *c {

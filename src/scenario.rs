@@ -42,6 +42,9 @@ pub struct Scenario {
     pub systems: Vec<SystemEntry>,
     #[serde(default)]
     pub output: OutputSpec,
+    /// Limits of the blow-up check ([`crate::health`]).
+    #[serde(default)]
+    pub checks: ChecksSpec,
 }
 
 fn one() -> f64 {
@@ -187,6 +190,22 @@ impl Default for OutputSpec {
     }
 }
 
+/// Limits of the blow-up check that runs during every run ([`crate::health`]) and of the
+/// validation of the initial particles.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ChecksSpec {
+    /// Largest overlap delta = R_i + R_j - |x_i - x_j| (a wall: R - distance) allowed, as a
+    /// fraction of the smaller radius [-]; beyond it the run stops as blown up.
+    pub max_overlap: f64,
+}
+
+impl Default for ChecksSpec {
+    fn default() -> Self {
+        ChecksSpec { max_overlap: 0.05 }
+    }
+}
+
 /// One system of the step: a registered name, its period and its typed parameters.
 #[derive(Clone, Debug)]
 pub struct SystemEntry {
@@ -322,11 +341,20 @@ impl Scenario {
     /// Reads and validates a scenario file.
     pub fn load(path: &Path, registry: &Arc<Registry>) -> Result<LoadedScenario, ScenarioError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        let bytes = std::fs::read(path).map_err(|e| ScenarioError {
             file: file.clone(),
             line: 0,
             col: 0,
             message: format!("cannot read: {e}"),
+        })?;
+        let text = crate::output::text_of(&bytes).map_err(|e| {
+            let (line, message) = e.split_once(": ").unwrap_or(("0", &e));
+            ScenarioError {
+                file: file.clone(),
+                line: line.parse().unwrap_or(0),
+                col: 1,
+                message: message.to_string(),
+            }
         })?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         Self::parse(&text, &file, base_dir, registry)
@@ -344,7 +372,14 @@ impl Scenario {
                 file: file.into(),
                 line: e.position.line,
                 col: e.position.col,
-                message: e.code.to_string(),
+                message: if e.code == ron::Error::Eof || at_end(text, e.position) {
+                    format!(
+                        "{} (the file ends before the scenario does: truncated?)",
+                        e.code
+                    )
+                } else {
+                    e.code.to_string()
+                },
             })?;
         let loaded = LoadedScenario {
             scenario,
@@ -443,7 +478,42 @@ impl LoadedScenario {
         }
     }
 
-    /// Checks what the grammar alone cannot: ranges, references, system prerequisites.
+    /// Error at the line of field `key` whose value is not finite: the first line holding `key`
+    /// and a non-finite spelling (`inf`, `NaN`, an exponent beyond f64), else the first with `key`.
+    fn error_at_non_finite(&self, key: &str, message: String) -> ScenarioError {
+        let looks_non_finite = |rest: &str| {
+            let lower = rest.to_ascii_lowercase();
+            lower.contains("inf")
+                || lower.contains("nan")
+                || lower
+                    .split(|c: char| !(c.is_ascii_alphanumeric() || "+-.".contains(c)))
+                    .any(|w| w.parse::<f64>().is_ok_and(|x| x.is_infinite()))
+        };
+        let found = self
+            .text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim_start().starts_with("//"))
+            .find_map(|(k, l)| {
+                l.find(key)
+                    .filter(|&c| looks_non_finite(&l[c..]))
+                    .map(|c| (k + 1, c + 1))
+            });
+        match found {
+            Some((line, col)) => ScenarioError {
+                file: self.file.clone(),
+                line,
+                col,
+                message,
+            },
+            None => self.error_at(key, message),
+        }
+    }
+
+    /// Checks what the grammar alone cannot: that every number is finite, ranges, references,
+    /// duplicate names, system prerequisites, the time step against the contact times of the
+    /// materials where contacts are computed ([`time_step_figures`]), the insertion count against what the region can hold
+    /// ([`insertion_capacity`]) and the particle and gas-cell counts against the memory.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let s = &self.scenario;
         let check = |ok: bool, needle: &str, msg: String| {
@@ -461,16 +531,37 @@ impl LoadedScenario {
                 s.version
             ),
         )?;
+        if let Some((path, value)) = first_non_finite(s) {
+            // The field to look for: the last named one (`time_step` of `time_step.0`).
+            let key = path
+                .rsplit('.')
+                .find(|k| k.parse::<usize>().is_err())
+                .unwrap_or(&path)
+                .to_string();
+            return Err(self.error_at_non_finite(
+                &key,
+                format!("`{path}` is {value}: every number must be finite"),
+            ));
+        }
+        let positive = |x: f64| x > 0.0 && x.is_finite();
         let c = &s.column;
         check(
-            c.width > 0.0 && c.height > 0.0 && c.depth > 0.0,
+            positive(c.width) && positive(c.height) && positive(c.depth),
             "column",
             "column width, height and depth must be > 0 [m]".into(),
         )?;
-        for m in &s.materials {
+        for (k, m) in s.materials.iter().enumerate() {
             let at = format!("\"{}\"", m.name);
             check(
-                m.youngs_modulus > 0.0,
+                s.materials[..k].iter().all(|o| o.name != m.name),
+                &at,
+                format!(
+                    "material `{}` is defined twice (names must be unique)",
+                    m.name
+                ),
+            )?;
+            check(
+                positive(m.youngs_modulus),
                 &at,
                 format!("material {}: youngs_modulus must be > 0 [Pa]", m.name),
             )?;
@@ -480,7 +571,7 @@ impl LoadedScenario {
                 format!("material {}: poisson_ratio must be in (-1, 0.5)", m.name),
             )?;
             check(
-                m.density > 0.0,
+                positive(m.density),
                 &at,
                 format!("material {}: density must be > 0 [kg/m^3]", m.name),
             )?;
@@ -496,15 +587,23 @@ impl LoadedScenario {
             "species",
             "at least one species is needed".into(),
         )?;
-        for sp in &s.species {
+        for (k, sp) in s.species.iter().enumerate() {
             let at = format!("\"{}\"", sp.name);
+            check(
+                s.species[..k].iter().all(|o| o.name != sp.name),
+                &at,
+                format!(
+                    "species `{}` is defined twice (names must be unique)",
+                    sp.name
+                ),
+            )?;
             check(
                 material_exists(&sp.material),
                 &format!("\"{}\"", sp.material),
                 format!("species {}: unknown material `{}`", sp.name, sp.material),
             )?;
             check(
-                sp.radius > 0.0,
+                positive(sp.radius),
                 &at,
                 format!("species {}: radius must be > 0 [m]", sp.name),
             )?;
@@ -537,6 +636,11 @@ impl LoadedScenario {
                 format!("wall {:?} is listed twice", w.side),
             )?;
         }
+        check(
+            s.checks.max_overlap > 0.0 && s.checks.max_overlap <= 1.0,
+            "max_overlap",
+            "checks: max_overlap must be in (0, 1] (a fraction of the smaller radius)".into(),
+        )?;
         match &s.particles {
             ParticleSource::Insert { count, region } => {
                 check(*count > 0, "count", "particles: count must be > 0".into())?;
@@ -548,6 +652,57 @@ impl LoadedScenario {
                     "region",
                     "particles: region min must be below max on every axis".into(),
                 )?;
+                let inside = region.min.0 >= 0.0
+                    && region.min.1 >= 0.0
+                    && region.max.0 <= c.width
+                    && region.max.1 <= c.height
+                    && (s.dimension == DimensionSpec::Quasi2d
+                        || (region.min.2 >= 0.0 && region.max.2 <= c.depth));
+                check(
+                    inside,
+                    "region",
+                    format!(
+                        "particles: the insertion region must lie inside the column [0, {:e}] x [0, {:e}]{} m",
+                        c.width,
+                        c.height,
+                        if s.dimension == DimensionSpec::ThreeD {
+                            format!(" x [0, {:e}]", c.depth)
+                        } else {
+                            String::new()
+                        }
+                    ),
+                )?;
+                let capacity = insertion_capacity(s, region);
+                check(
+                    (*count as f64) <= capacity,
+                    "count",
+                    format!(
+                        "particles: count {count} is more than the insertion region holds: about {:.0} particles of these species by random placement (jamming at {} of its {})",
+                        capacity.floor(),
+                        if s.dimension == DimensionSpec::Quasi2d {
+                            "0.547"
+                        } else {
+                            "0.38"
+                        },
+                        if s.dimension == DimensionSpec::Quasi2d {
+                            "area"
+                        } else {
+                            "volume"
+                        }
+                    ),
+                )?;
+                if let Some(limit) = memory_limit(BYTES_PER_PARTICLE) {
+                    check(
+                        (*count as u64) <= limit,
+                        "count",
+                        format!(
+                            "particles: count {count} needs about {:.1} GB ({} bytes a particle), more than half of the {:.1} GB of memory available",
+                            *count as f64 * BYTES_PER_PARTICLE as f64 / 1e9,
+                            BYTES_PER_PARTICLE,
+                            available_memory().unwrap_or(0) as f64 / 1e9
+                        ),
+                    )?;
+                }
             }
             ParticleSource::Csv { species, .. } => {
                 if let Some(sp) = species {
@@ -561,7 +716,7 @@ impl LoadedScenario {
         }
         match s.time_step {
             TimeStep::Fixed(dt) => check(
-                dt > 0.0,
+                positive(dt),
                 "time_step",
                 "time_step: Fixed(dt) needs dt > 0 [s]".into(),
             )?,
@@ -572,7 +727,7 @@ impl LoadedScenario {
             )?,
         }
         check(
-            s.duration > 0.0,
+            positive(s.duration),
             "duration",
             "duration must be > 0 [s]".into(),
         )?;
@@ -581,7 +736,38 @@ impl LoadedScenario {
             "stiffness_factor",
             "stiffness_factor must be in (0, 1]".into(),
         )?;
-        for sys in &s.systems {
+        // The contact times bound the time step only where contacts are computed.
+        let contacts = s.system("hertz_mindlin").is_some();
+        let figures = time_step_figures(s);
+        check(
+            !contacts || figures.rayleigh_fraction <= MAX_RAYLEIGH_FRACTION,
+            "time_step",
+            format!(
+                "time_step: dt = {:.3e} s is {:.3} of the Rayleigh time step {:.3e} s of species {} (at the dynamics' stiffness); at most {MAX_RAYLEIGH_FRACTION} is accepted, 0.3 or less is usual",
+                figures.dt, figures.rayleigh_fraction, figures.rayleigh, figures.rayleigh_species
+            ),
+        )?;
+        check(
+            !contacts || figures.steps_per_contact >= MIN_STEPS_PER_CONTACT,
+            "time_step",
+            format!(
+                "time_step: dt = {:.3e} s resolves the shortest contact ({}, Hertz contact time {:.3e} s at the free-fall impact speed {:.3} m/s over the column height) in {:.2} steps; at least {MIN_STEPS_PER_CONTACT} are needed (10 or more are usual)",
+                figures.dt,
+                figures.contact,
+                figures.contact_time,
+                figures.impact_speed,
+                figures.steps_per_contact
+            ),
+        )?;
+        for (k, sys) in s.systems.iter().enumerate() {
+            check(
+                sys.params.repeatable() || s.systems[..k].iter().all(|o| o.name != sys.name),
+                &format!("\"{}\"", sys.name),
+                format!(
+                    "system `{}` is listed twice (it may be listed once)",
+                    sys.name
+                ),
+            )?;
             for req in sys.params.requires() {
                 check(
                     s.systems.iter().any(|o| o.name == *req),
@@ -591,6 +777,21 @@ impl LoadedScenario {
                         sys.name
                     ),
                 )?;
+            }
+            if let Some(gas) = sys.params::<triboflow_systems::gas::GasParams>() {
+                let (nx, ny, nz) = gas.cells;
+                let cells = (nx as f64) * (ny as f64) * (nz as f64);
+                if let Some(limit) = memory_limit(BYTES_PER_GAS_CELL) {
+                    check(
+                        cells <= limit as f64,
+                        "cells",
+                        format!(
+                            "gas: {nx} x {ny} x {nz} cells need about {:.1} GB ({BYTES_PER_GAS_CELL} bytes a cell), more than half of the {:.1} GB of memory available",
+                            cells * BYTES_PER_GAS_CELL as f64 / 1e9,
+                            available_memory().unwrap_or(0) as f64 / 1e9
+                        ),
+                    )?;
+                }
             }
         }
         if let Some(i) = s.output.snapshot_interval {
@@ -615,6 +816,22 @@ impl LoadedScenario {
         Ok(())
     }
 
+    /// Warnings about a valid scenario: a time step above 0.3 of the Rayleigh time step
+    /// ([`WARN_RAYLEIGH_FRACTION`]) in a scenario with contacts (`hertz_mindlin`).
+    pub fn warnings(&self) -> Vec<String> {
+        let f = time_step_figures(&self.scenario);
+        let mut out = vec![];
+        if self.scenario.system("hertz_mindlin").is_some()
+            && f.rayleigh_fraction > WARN_RAYLEIGH_FRACTION
+        {
+            out.push(format!(
+                "{}: time_step: dt = {:.3e} s is {:.3} of the Rayleigh time step {:.3e} s of species {}; 0.3 or less is usual",
+                self.file, f.dt, f.rayleigh_fraction, f.rayleigh, f.rayleigh_species
+            ));
+        }
+        out
+    }
+
     /// Resolves a path of the scenario against its directory.
     pub fn resolve(&self, path: &Path) -> PathBuf {
         if path.is_absolute() {
@@ -623,4 +840,214 @@ impl LoadedScenario {
             self.base_dir.join(path)
         }
     }
+}
+
+/// True when `position` lies after the last character of `text` that is not white space or in
+/// a `//` comment line (a parse error there means the text ended too soon).
+fn at_end(text: &str, position: ron::error::Position) -> bool {
+    let last = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| {
+            let t = l.trim();
+            !t.is_empty() && !t.starts_with("//")
+        })
+        .last();
+    match last {
+        None => true,
+        Some((k, l)) => {
+            position.line > k + 1
+                || (position.line == k + 1 && position.col > l.trim_end().chars().count())
+        }
+    }
+}
+
+/// A time step above this fraction of the Rayleigh time step is refused.
+pub const MAX_RAYLEIGH_FRACTION: f64 = 1.0;
+/// A time step above this fraction of the Rayleigh time step gets a warning. The usual 0.3,
+/// with 1 % room: the paper's Fixed(3.4e-8) s is 0.3025 of its Rayleigh step.
+pub const WARN_RAYLEIGH_FRACTION: f64 = 0.3 * 1.01;
+/// A time step that resolves the shortest Hertz contact at the free-fall impact speed in fewer
+/// steps than this is refused (the leapfrog is unstable on a spring below pi/2 steps per contact
+/// and loses the contact's energy balance well before).
+pub const MIN_STEPS_PER_CONTACT: f64 = 3.0;
+/// Memory estimate of one particle (state, entity, neighbour and Coulomb lists, held forces)
+/// \[bytes\], generous: the 2500-particle reference bed needs well under this.
+pub const BYTES_PER_PARTICLE: u64 = 4096;
+/// Memory estimate of one gas cell (about 40 cell and face arrays of f64 and the solver's work
+/// arrays) \[bytes\].
+pub const BYTES_PER_GAS_CELL: u64 = 1024;
+
+/// The time step of a scenario and what it is measured against.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TimeStepFigures {
+    /// dt \[s\] (as the simulation uses it).
+    pub dt: f64,
+    /// The smallest Rayleigh time step of the species \[s\], and whose it is.
+    pub rayleigh: f64,
+    pub rayleigh_species: String,
+    /// dt / `rayleigh` [-].
+    pub rayleigh_fraction: f64,
+    /// Free-fall impact speed over the column height, sqrt(2 g H), g = 9.81 m/s^2 [m/s].
+    pub impact_speed: f64,
+    /// The shortest Hertz contact time at `impact_speed` \[s\] over every species pair and
+    /// species-wall pair ([`crate::health::shortest_contact_time`]), and which contact it is.
+    pub contact_time: f64,
+    pub contact: String,
+    /// `contact_time` / dt [-].
+    pub steps_per_contact: f64,
+}
+
+/// A scenario material at the dynamics' stiffness (Young's modulus x `stiffness_factor`), as the
+/// simulation builds it; `None` for an unknown name.
+pub fn dynamics_material(s: &Scenario, name: &str) -> Option<triboflow_systems::state::Material> {
+    s.materials
+        .iter()
+        .find(|m| m.name == name)
+        .map(|m| triboflow_systems::state::Material {
+            name: m.name.clone(),
+            youngs_modulus: m.youngs_modulus * s.stiffness_factor,
+            poisson_ratio: m.poisson_ratio,
+            density: m.density,
+            friction: m.friction,
+            work_function: m.work_function,
+        })
+}
+
+/// The species table of a scenario at the dynamics' stiffness (species of unknown materials
+/// left out).
+pub fn dynamics_species(s: &Scenario) -> triboflow_systems::state::SpeciesTable {
+    triboflow_systems::state::SpeciesTable {
+        species: s
+            .species
+            .iter()
+            .filter_map(|sp| {
+                Some(triboflow_systems::state::Species {
+                    name: sp.name.clone(),
+                    material: dynamics_material(s, &sp.material)?,
+                    radius: sp.radius,
+                })
+            })
+            .collect(),
+    }
+}
+
+/// The time step dt \[s\]: Fixed(dt), or the fraction f of the smallest species' Rayleigh time
+/// step at the dynamics' stiffness, f min_s dt_R(s).
+pub fn time_step(s: &Scenario, species: &triboflow_systems::state::SpeciesTable) -> f64 {
+    match s.time_step {
+        TimeStep::Fixed(dt) => dt,
+        TimeStep::RayleighFraction(f) => {
+            f * species
+                .species
+                .iter()
+                .map(|sp| sp.material.rayleigh_time_step(sp.radius))
+                .fold(f64::INFINITY, f64::min)
+        }
+    }
+}
+
+/// The time step of `s` against the Rayleigh and Hertz contact times of its materials.
+pub fn time_step_figures(s: &Scenario) -> TimeStepFigures {
+    let species = dynamics_species(s);
+    let dt = time_step(s, &species);
+    let (rayleigh, rayleigh_species) = species
+        .species
+        .iter()
+        .map(|sp| (sp.material.rayleigh_time_step(sp.radius), sp.name.clone()))
+        .fold((f64::INFINITY, String::new()), |a, b| {
+            if b.0 < a.0 { b } else { a }
+        });
+    let walls: Vec<_> = s
+        .walls
+        .iter()
+        .filter_map(|w| dynamics_material(s, &w.material))
+        .collect();
+    let impact_speed = (2.0 * 9.81 * s.column.height).sqrt();
+    let (contact_time, contact) =
+        crate::health::shortest_contact_time(&species, &walls, impact_speed)
+            .unwrap_or((f64::INFINITY, String::new()));
+    TimeStepFigures {
+        dt,
+        rayleigh,
+        rayleigh_species,
+        rayleigh_fraction: dt / rayleigh,
+        impact_speed,
+        contact_time,
+        contact,
+        steps_per_contact: contact_time / dt,
+    }
+}
+
+/// About how many particles of the scenario's species random sequential placement puts into
+/// `region` before it jams: 0.547 of its area covered by discs in quasi-2D, 0.38 of its volume
+/// by spheres in 3D (the jamming coverages of random sequential adsorption), over the
+/// share-weighted mean disc area pi R^2 or sphere volume (4/3) pi R^3.
+pub fn insertion_capacity(s: &Scenario, region: &Region) -> f64 {
+    let pi = std::f64::consts::PI;
+    let (lo, hi) = (region.min, region.max);
+    match s.dimension {
+        DimensionSpec::Quasi2d => {
+            let mean: f64 = s
+                .species
+                .iter()
+                .map(|sp| sp.share * pi * sp.radius * sp.radius)
+                .sum();
+            0.547 * (hi.0 - lo.0) * (hi.1 - lo.1) / mean
+        }
+        DimensionSpec::ThreeD => {
+            let mean: f64 = s
+                .species
+                .iter()
+                .map(|sp| sp.share * 4.0 / 3.0 * pi * sp.radius.powi(3))
+                .sum();
+            0.38 * (hi.0 - lo.0) * (hi.1 - lo.1) * (hi.2 - lo.2) / mean
+        }
+    }
+}
+
+/// The memory available to a new process \[bytes\] (`MemAvailable` of /proc/meminfo); `None`
+/// where it cannot be read.
+pub fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// How many items of `bytes_each` fit into half of the available memory (`None`: unknown).
+fn memory_limit(bytes_each: u64) -> Option<u64> {
+    available_memory().map(|m| m / 2 / bytes_each)
+}
+
+/// The first number of the scenario (system parameters included) that is not finite, with its
+/// path of field names and list indices (`materials.0.youngs_modulus`).
+pub fn first_non_finite(s: &Scenario) -> Option<(String, f64)> {
+    let value: ron::Value = ron::from_str(&s.to_ron()).ok()?;
+    fn walk(v: &ron::Value, path: &mut Vec<String>) -> Option<(String, f64)> {
+        match v {
+            ron::Value::Number(n) => {
+                let x = n.into_f64();
+                (!x.is_finite()).then(|| (path.join("."), x))
+            }
+            ron::Value::Option(Some(inner)) => walk(inner, path),
+            ron::Value::Seq(items) => items.iter().enumerate().find_map(|(k, item)| {
+                path.push(k.to_string());
+                let found = walk(item, path);
+                path.pop();
+                found
+            }),
+            ron::Value::Map(map) => map.iter().find_map(|(key, item)| {
+                path.push(match key {
+                    ron::Value::String(k) => k.clone(),
+                    other => format!("{other:?}"),
+                });
+                let found = walk(item, path);
+                path.pop();
+                found
+            }),
+            _ => None,
+        }
+    }
+    walk(&value, &mut vec![])
 }

@@ -1,7 +1,7 @@
 //! A simulation: the ECS world built from a scenario and its step schedule.
 
 use crate::registry::Install;
-use crate::scenario::{DimensionSpec, LoadedScenario, ParticleSource, Scenario, Side, TimeStep};
+use crate::scenario::{DimensionSpec, LoadedScenario, ParticleSource, Scenario, Side};
 use anyhow::{Context, Result, bail};
 use bevy_ecs::prelude::{Mut, ResMut, Resource, Schedule, SystemSet, World};
 use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleLabel, SingleThreadedExecutor};
@@ -11,6 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::time::Instant;
 use triboflow_systems::StepSet;
 use triboflow_systems::components::spawn_entities;
@@ -163,8 +164,33 @@ impl Simulation {
                 .get("particles")
                 .context("checkpoint has no particles")?,
         )?;
+        check_restored_particles(&particles, loaded.scenario.species.len())?;
         let mut sim = Self::build(loaded, Some(particles))?;
+        let dt = sim.clock().dt;
         sim.load_state(state)?;
+        let restored = sim.clock();
+        if restored.dt.to_bits() != dt.to_bits() {
+            bail!(
+                "the checkpoint's time step {:e} s is not its scenario's {dt:e} s: it was not written for this scenario",
+                restored.dt
+            );
+        }
+        let n = sim.particles().len();
+        let list = sim.world.resource::<NeighbourList>();
+        let built = !list.row_start.is_empty();
+        let consistent = !built
+            || (list.row_start.len() == n + 1
+                && list.reference_position.len() == n
+                && list
+                    .row_start
+                    .last()
+                    .is_some_and(|&e| e as usize == list.partner.len())
+                && list.partner.iter().all(|&j| (j as usize) < n));
+        if !consistent {
+            bail!(
+                "the checkpoint's neighbour list does not fit its {n} particles: it is damaged or forged"
+            );
+        }
         Ok(sim)
     }
 
@@ -217,6 +243,9 @@ impl Simulation {
                 .map(|w| wall(w.side, &column, material(&w.material), w.conductive))
                 .collect(),
         };
+        let resumed = initial.is_some();
+        // The file and line of each particle read from a file, for the messages below.
+        let mut rows: Option<(PathBuf, Vec<usize>)> = None;
         let particles = match (initial, &s.particles) {
             (Some(p), _) => p,
             (None, ParticleSource::Insert { count, region }) => {
@@ -230,23 +259,49 @@ impl Simulation {
                 },
             ) => {
                 let path = loaded.resolve(path);
-                crate::output::read_particles_csv(&path, &species, default.as_deref())
-                    .with_context(|| format!("reading particles from {}", path.display()))?
+                let (p, lines) =
+                    crate::output::read_particles_csv_lines(&path, &species, default.as_deref())
+                        .with_context(|| format!("reading particles from {}", path.display()))?;
+                rows = Some((path, lines));
+                p
             }
         };
-        if dimension.is_quasi2d() && particles.position.iter().any(|x| x.z != 0.0) {
-            bail!("quasi-2D scenario: every particle centre must have z = 0");
+        let place = |of: &[usize]| -> String {
+            let names: Vec<String> = of
+                .iter()
+                .map(|&i| match &rows {
+                    Some((path, lines)) => format!("{}:{}", path.display(), lines[i]),
+                    None if resumed => "the checkpoint".to_string(),
+                    None => "the inserted particles".to_string(),
+                })
+                .collect();
+            if names.len() == 2 && names[0] == names[1] {
+                names[0].clone()
+            } else {
+                names.join(" and ")
+            }
+        };
+        if dimension.is_quasi2d()
+            && let Some(i) = particles.position.iter().position(|x| x.z != 0.0)
+        {
+            bail!(
+                "{}: quasi-2D scenario: every particle centre must have z = 0",
+                place(&[i])
+            );
         }
-        let dt = match s.time_step {
-            TimeStep::Fixed(dt) => dt,
-            TimeStep::RayleighFraction(f) => {
-                f * species
-                    .species
-                    .iter()
-                    .map(|sp| sp.material.rayleigh_time_step(sp.radius))
-                    .fold(f64::INFINITY, f64::min)
-            }
-        };
+        if resumed {
+            // A resumed state may have lost particles through an open top: overlaps only.
+            crate::health::check_overlaps(&particles, &walls, s.checks.max_overlap, &place)?;
+        } else {
+            crate::health::check_initial_particles(
+                &particles,
+                &column,
+                &walls,
+                s.checks.max_overlap,
+                &place,
+            )?;
+        }
+        let dt = crate::scenario::time_step(s, &species);
         world.insert_resource(particles);
         world.insert_resource(species);
         world.insert_resource(walls);
@@ -396,6 +451,45 @@ impl Simulation {
         }
         Ok(())
     }
+}
+
+/// Refuses restored particles whose arrays differ in length or that refer to a species the
+/// scenario does not have (a checkpoint that is not of its scenario).
+fn check_restored_particles(p: &Particles, species: usize) -> Result<()> {
+    let n = p.id.len();
+    let lengths = [
+        p.species.len(),
+        p.radius.len(),
+        p.mass.len(),
+        p.inv_mass.len(),
+        p.inv_inertia.len(),
+        p.position.len(),
+        p.velocity.len(),
+        p.angular_velocity.len(),
+        p.force.len(),
+        p.torque.len(),
+        p.charge.len(),
+        p.work_function.len(),
+    ];
+    if lengths.iter().any(|&l| l != n) {
+        bail!("the checkpoint's particle arrays differ in length: it is damaged or forged");
+    }
+    if let Some(i) = p.species.iter().position(|&k| k as usize >= species) {
+        bail!(
+            "particle {} of the checkpoint is of species {}, but its scenario has {species} species",
+            p.id[i],
+            p.species[i]
+        );
+    }
+    if let Some(i) = (0..n).find(|&i| !(p.radius[i] > 0.0 && p.mass[i] > 0.0)) {
+        bail!(
+            "particle {} of the checkpoint has radius {:e} m and mass {:e} kg: it is damaged or forged",
+            p.id[i],
+            p.radius[i],
+            p.mass[i]
+        );
+    }
+    Ok(())
 }
 
 /// Samples one row of the time series (the `diagnostics` system, at the end of a step, so the

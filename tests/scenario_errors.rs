@@ -13,10 +13,11 @@ fn every_bad_scenario_is_reported_at_its_line() {
     let mut checked = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        let text = std::fs::read_to_string(&path).unwrap();
+        // Lossy: some files of the corpus are not UTF-8 on purpose.
+        let text = String::from_utf8_lossy(&std::fs::read(&path).unwrap()).into_owned();
         let field = |key: &str| {
             text.lines()
-                .find_map(|l| l.strip_prefix(key))
+                .find_map(|l| l.trim_start_matches('\u{feff}').strip_prefix(key))
                 .unwrap_or_else(|| panic!("{}: no `{key}`", path.display()))
                 .trim()
                 .to_string()
@@ -46,7 +47,7 @@ fn every_bad_scenario_is_reported_at_its_line() {
         );
         checked += 1;
     }
-    assert!(checked >= 10, "only {checked} bad scenarios found");
+    assert!(checked >= 90, "only {checked} bad scenarios found");
 }
 
 #[test]

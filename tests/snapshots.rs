@@ -82,6 +82,8 @@ fn scenario(dir: &Path, charging: bool) -> String {
         (name: "diagnostics", params: (interval: Some(1e-5))),
     ],
     output: (snapshot_interval: Some({interval:e}), snapshot_times: [{extra:e}]),
+    // Softened 1000 x and stirred at up to 0.6 m/s, the pairs overlap by up to about 5 %.
+    checks: (max_overlap: 0.1),
 )"#,
         species = common::CHARGEABLE_SPECIES,
         duration = STEPS as f64 * DT,

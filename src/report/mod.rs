@@ -33,6 +33,20 @@ pub struct ReportSummary {
     pub notes: Vec<String>,
 }
 
+impl std::fmt::Display for ReportSummary {
+    /// `wrote N files: ...` (one a line), then the notes (`note: ...`).
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        writeln!(f, "wrote {} files:", self.files.len())?;
+        for file in &self.files {
+            writeln!(f, "  {}", file.display())?;
+        }
+        for note in &self.notes {
+            writeln!(f, "note: {note}")?;
+        }
+        Ok(())
+    }
+}
+
 /// Time-series figures other than charge: column (= file stem), title, y-axis label.
 const FIGURES: [(&str, &str, &str); 11] = [
     (
@@ -433,6 +447,15 @@ fn load_runs(run_dirs: &[PathBuf]) -> Result<Vec<Run>> {
     for dir in run_dirs {
         if !dir.is_dir() {
             bail!("run directory {} does not exist", dir.display());
+        }
+        if !["scenario.ron", "timeseries.csv", "snapshots"]
+            .iter()
+            .any(|f| dir.join(f).exists())
+        {
+            bail!(
+                "{} is not a run directory (no scenario.ron, timeseries.csv or snapshots/): give the directory a `triboflow run` wrote",
+                dir.display()
+            );
         }
         let scenario = data::read_scenario(dir);
         let base = scenario.name.clone().unwrap_or_else(|| {

@@ -307,6 +307,12 @@ impl HeldForces {
         (self.total.len() == n && !self.sources.is_empty()).then_some(&self.total[..])
     }
 
+    /// The held forces by source: (source name, its force by particle index \[N\]), in the
+    /// order first held (read only; the blow-up check scans them for non-finite values).
+    pub fn sources(&self) -> impl Iterator<Item = (&'static str, &[DVec3])> {
+        self.sources.iter().map(|(name, f)| (*name, &f[..]))
+    }
+
     /// Forgets every held force (their sources hold them again on their next step).
     pub fn clear(&mut self) {
         *self = HeldForces::default();

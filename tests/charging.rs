@@ -409,8 +409,13 @@ fn checkpoint_resume_continues_bit_identically() {
 /// Forces of one step without integration (the integrator would reset them): what the systems
 /// added to the particle forces plus what they hold for the integration pass to add.
 fn forces_of(rows: &str, systems: &str, walls: &str) -> Particles {
+    forces_in((4e-3, 4e-3), rows, systems, walls)
+}
+
+/// [`forces_of`] in a column of `column` (width, height) [m].
+fn forces_in(column: (f64, f64), rows: &str, systems: &str, walls: &str) -> Particles {
     let dir = temp_dir();
-    let setup = Setup::new((4e-3, 4e-3), walls, rows, "Fixed(3.4e-8)", systems, false);
+    let setup = Setup::new(column, walls, rows, "Fixed(3.4e-8)", systems, false);
     let mut sim = setup.build(dir.path());
     sim.step();
     let mut p = sim.particles().clone();
@@ -527,7 +532,8 @@ fn coulomb_forces_obey_newtons_third_law_and_match_the_direct_sum() {
             q,
         );
     }
-    let p = forces_of(&rows, r#"(name: "coulomb_cutoff")"#, "[]");
+    // 56 rows of 36: the bed reaches y = 5.9 mm, inside a 4 mm x 6 mm column.
+    let p = forces_in((4e-3, 6e-3), &rows, r#"(name: "coulomb_cutoff")"#, "[]");
     let total: DVec3 = p.force.iter().copied().sum();
     let scale: f64 = p.force.iter().map(|f| f.length()).sum();
     assert!(total.length() <= 1e-13 * scale, "{total:?} vs {scale}");

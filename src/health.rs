@@ -21,8 +21,9 @@
 //! a transient overlap beyond the limit between two checks is missed, but the time step that
 //! caused it leaves ever faster particles (the energy a too-coarse contact creates), which the
 //! checks see as deeper overlaps or non-finite values. One check of the 2500-particle reference
-//! bed reads 2500 particles, its listed pairs and the gas cells, a few tens of microseconds
-//! against the 1024 steps of about 60 us each between two checks (below 0.1 % of the run).
+//! bed reads 2500 particles, its listed pairs and the gas cells once, serially; estimated (not
+//! measured) at a few tens of microseconds, against the 1024 steps of about 60 us each between
+//! two checks, it is below 0.1 % of the run.
 //!
 //! **The likely cause** named in the report compares the time step with the Hertz contact time
 //! t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) (Johnson, Contact Mechanics, eq. 11.24) of the

@@ -8,12 +8,8 @@
 //! (defaults 20000 and 200000 steps).
 
 use std::path::PathBuf;
-use triboflow::systems::charging::{ChargeByDuration, CondenserCharging};
-use triboflow::systems::contact::WallContactHistory;
-use triboflow::systems::neighbour::NeighbourList;
-use triboflow::systems::state::{
-    Clock, ContactEvents, Particles, SpeciesTable, StiffnessFactor, Walls,
-};
+use triboflow::systems::charging::ChargeByDuration;
+use triboflow::systems::state::{SpeciesTable, StiffnessFactor};
 
 /// Bin edges [s] of the contact durations.
 const EDGES: [f64; 8] = [1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2];
@@ -47,32 +43,12 @@ fn main() -> anyhow::Result<()> {
         sim.step();
     }
     let mut ledger = ChargeByDuration::new(EDGES.to_vec());
-    {
-        let w = &sim.world;
-        let walls = &w.resource::<Walls>().walls;
-        ledger.begin(
-            w.resource::<Particles>(),
-            w.resource::<NeighbourList>().touching_pairs(),
-            w.resource::<WallContactHistory>().touching(walls, |_| true),
-        );
-    }
+    ledger.begin(&sim.world);
     let dt = sim.clock().dt;
     for _ in 0..steps {
-        ledger.before_step(sim.particles());
+        ledger.before_step(&sim.world);
         sim.step();
-        let w = &sim.world;
-        let walls = w.resource::<Walls>();
-        ledger.after_step(
-            w.resource::<CondenserCharging>(),
-            w.resource::<Particles>(),
-            walls,
-            w.resource::<ContactEvents>(),
-            w.resource::<NeighbourList>().touching_pairs(),
-            w.resource::<WallContactHistory>()
-                .touching(&walls.walls, |_| true),
-            w.resource::<Clock>().step,
-            dt,
-        );
+        ledger.after_step(&sim.world);
     }
     // Hertz impact time t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) of two particles of the first
     // species at the scenario's (possibly softened) modulus.

@@ -7,10 +7,8 @@
 mod common;
 use common::*;
 use triboflow::systems::DVec3;
-use triboflow::systems::charging::{ChargeByDuration, CondenserCharging};
-use triboflow::systems::contact::WallContactHistory;
-use triboflow::systems::neighbour::NeighbourList;
-use triboflow::systems::state::{Clock, ContactEvents, Gravity, Particles, Walls};
+use triboflow::systems::charging::ChargeByDuration;
+use triboflow::systems::state::Gravity;
 
 #[test]
 fn impacts_and_sustained_contacts_are_booked_apart() {
@@ -33,24 +31,11 @@ fn impacts_and_sustained_contacts_are_booked_apart() {
         ..Default::default()
     };
     let mut sim = case.build(dir.path());
-    let dt = sim.clock().dt;
     let mut ledger = ChargeByDuration::new(vec![1e-6, 1e-5]);
     let step = |sim: &mut triboflow::Simulation, ledger: &mut ChargeByDuration| {
-        ledger.before_step(sim.particles());
+        ledger.before_step(&sim.world);
         sim.step();
-        let w = &sim.world;
-        let walls = w.resource::<Walls>();
-        ledger.after_step(
-            w.resource::<CondenserCharging>(),
-            w.resource::<Particles>(),
-            walls,
-            w.resource::<ContactEvents>(),
-            w.resource::<NeighbourList>().touching_pairs(),
-            w.resource::<WallContactHistory>()
-                .touching(&walls.walls, |_| true),
-            w.resource::<Clock>().step,
-            dt,
-        );
+        ledger.after_step(&sim.world);
     };
     // 2000 steps (2.2e-5 s): particle 2 hits the floor at 0.5 m/s and rebounds after the Hertz
     // time (7.5e-7 s); particle 1 stays on the floor.

@@ -8,6 +8,19 @@ mod common;
 use common::*;
 use triboflow::systems::state::Particles;
 
+/// Builds `case` (its files in `dir`) with the Young's moduli of the dynamics x `stiffness_factor`.
+fn build_softened(
+    case: &Case,
+    dir: &std::path::Path,
+    stiffness_factor: f64,
+) -> triboflow::Simulation {
+    let text = case.text(dir).replace(
+        "duration:",
+        &format!("stiffness_factor: {stiffness_factor:e}, duration:"),
+    );
+    build(&text, dir.to_path_buf())
+}
+
 /// Charge after one impact of a 5.9 V particle on a grounded 3.5 V wall at 0.5 m/s.
 fn charge_after_one_impact(stiffness_factor: f64) -> (f64, f64) {
     let dir = temp_dir();
@@ -22,11 +35,7 @@ fn charge_after_one_impact(stiffness_factor: f64) -> (f64, f64) {
         time_step: "RayleighFraction(0.01)",
         ..Default::default()
     };
-    let text = case.text(dir.path()).replace(
-        "duration:",
-        &format!("stiffness_factor: {stiffness_factor:e}, duration:"),
-    );
-    let mut sim = build(&text, dir.path().to_path_buf());
+    let mut sim = build_softened(&case, dir.path(), stiffness_factor);
     let mut touched = false;
     loop {
         sim.step();
@@ -86,11 +95,7 @@ fn charge_of_a_resting_particle(stiffness_factor: f64) -> f64 {
         time_step: "RayleighFraction(0.1)",
         ..Default::default()
     };
-    let text = case.text(dir.path()).replace(
-        "duration:",
-        &format!("stiffness_factor: {stiffness_factor:e}, duration:"),
-    );
-    let mut sim = build(&text, dir.path().to_path_buf());
+    let mut sim = build_softened(&case, dir.path(), stiffness_factor);
     for _ in 0..400 {
         sim.step();
     }

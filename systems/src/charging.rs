@@ -36,6 +36,8 @@
 //! Conservation: sum(q) + to_ground + dissipated is constant to round-off.
 
 use crate::EPSILON_0;
+use crate::contact::WallContactHistory;
+use crate::neighbour::NeighbourList;
 use crate::state::{Clock, ContactEvents, Particles, Partner, Walls};
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -347,7 +349,8 @@ pub fn condenser_charging(
 }
 
 /// Charge moved by contacts, booked by how long each contact lasted: a measurement (not a
-/// system of the step) that tells impacts from sustained contacts. [`Self::begin`] notes the
+/// system of the step) that tells impacts from sustained contacts, over the resources of a run's
+/// world. [`Self::begin`] notes the
 /// contacts already touching (their durations are unknown); then call [`Self::before_step`] and
 /// [`Self::after_step`] around each step of a run with `condenser_charging` (per-collision
 /// timing). A contact lasts from the first step whose contact pass finds it touching to the step
@@ -388,36 +391,28 @@ impl ChargeByDuration {
 
     /// Notes the contacts touching now, by the particle pairs (i, j) and (particle, wall)
     /// pairs touching: their durations are unknown, their charge goes to `moved_before_start`.
-    pub fn begin(
-        &mut self,
-        p: &Particles,
-        touching_pairs: impl Iterator<Item = (usize, usize)>,
-        touching_walls: impl Iterator<Item = (usize, usize)>,
-    ) {
-        self.note_touching(p, touching_pairs, touching_walls, None);
+    pub fn begin(&mut self, world: &World) {
+        self.note_touching(world, None);
     }
 
-    /// Remembers the charges before a step.
-    pub fn before_step(&mut self, p: &Particles) {
+    /// Remembers the charges before a step of the run in `world`.
+    pub fn before_step(&mut self, world: &World) {
+        let p = world.resource::<Particles>();
         self.before.clear();
         self.before
             .extend(p.id.iter().copied().zip(p.charge.iter().copied()));
     }
 
-    /// Books the contacts that ended in step `step` (the step just taken, counted from 1) and
-    /// notes the ones now touching; `dt` \[s\] converts steps to durations.
-    #[allow(clippy::too_many_arguments)]
-    pub fn after_step(
-        &mut self,
-        model: &CondenserCharging,
-        p: &Particles,
-        walls: &Walls,
-        events: &ContactEvents,
-        touching_pairs: impl Iterator<Item = (usize, usize)>,
-        touching_walls: impl Iterator<Item = (usize, usize)>,
-        step: u64,
-        dt: f64,
-    ) {
+    /// Books the contacts of the run in `world` that ended in the step just taken (its
+    /// [`ContactEvents`], replayed with its [`CondenserCharging`]) and notes the ones now
+    /// touching.
+    pub fn after_step(&mut self, world: &World) {
+        let model = world.resource::<CondenserCharging>();
+        let p = world.resource::<Particles>();
+        let walls = world.resource::<Walls>();
+        let events = world.resource::<ContactEvents>();
+        let clock = world.resource::<Clock>();
+        let (step, dt) = (clock.step, clock.dt);
         // The charges before the step in this step's particle order (a list build may have
         // renumbered the particles).
         let mut charge: Vec<f64> = if self.before.iter().map(|b| b.0).eq(p.id.iter().copied()) {
@@ -460,19 +455,23 @@ impl ChargeByDuration {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         self.replay_error = self.replay_error.max(error);
-        self.note_touching(p, touching_pairs, touching_walls, Some(step));
+        self.note_touching(world, Some(step));
     }
 
-    /// Records `start` for every touching contact not yet recorded.
-    fn note_touching(
-        &mut self,
-        p: &Particles,
-        touching_pairs: impl Iterator<Item = (usize, usize)>,
-        touching_walls: impl Iterator<Item = (usize, usize)>,
-        start: Option<u64>,
-    ) {
-        let pairs = touching_pairs.map(|(i, j)| (i, Partner::Particle(j as u32)));
-        let walls = touching_walls.map(|(i, w)| (i, Partner::Wall(w as u16)));
+    /// Records `start` for every contact touching in `world` not yet recorded: the touching
+    /// pairs of its [`NeighbourList`] and the touching particle-wall pairs of its
+    /// [`WallContactHistory`].
+    fn note_touching(&mut self, world: &World, start: Option<u64>) {
+        let p = world.resource::<Particles>();
+        let all_walls = &world.resource::<Walls>().walls;
+        let pairs = world
+            .resource::<NeighbourList>()
+            .touching_pairs()
+            .map(|(i, j)| (i, Partner::Particle(j as u32)));
+        let walls = world
+            .resource::<WallContactHistory>()
+            .touching(all_walls, |_| true)
+            .map(|(i, w)| (i, Partner::Wall(w as u16)));
         for (i, partner) in pairs.chain(walls) {
             self.started
                 .entry(contact_key(p, i, partner))

@@ -751,13 +751,10 @@ impl<V: ContactSpace> BlockGeometry<V> {
     /// Measures the pairs `first[b]`, `second[b]` (indices checked as for [`contact_rows`]).
     /// The roots are a separate loop over the block: without the gather it runs four pairs per
     /// vector instruction, and the chain of three dependent square roots of one pair no longer
-    /// holds up the force law of the next pairs. With the roots inside
-    /// the force loop, the `contacts` benchmark ran 1-5 % slower (medians of the rate ratios
-    /// 1.013-1.048 in five series of 8-24 interleaved runs of the two builds, 1 and 2 threads,
-    /// 2026-12-18; the results are bit-identical). Moving the rest of the force law into a loop of its own
-    /// as well (vectorised by the compiler too, the scatter onto the particles a third loop)
-    /// gained nothing more (median ratio 1.00-1.02): the packing of the pairs' vectors into
-    /// lanes and back cost what the lanes saved.
+    /// holds up the force law of the next pairs. The force law itself stays one loop with the
+    /// scatter: split into vectorised loops of its own, the packing of the pairs' vectors into
+    /// lanes and back cost what the lanes saved (both measurements: docs/PERFORMANCE.md,
+    /// "Contact block roots").
     #[inline(always)]
     fn measure(&mut self, p: &Bodies, first: &[u32], second: &[u32]) {
         let n = first.len();

@@ -47,23 +47,14 @@
 //!
 //! ## What bounds the update
 //!
-//! The square root and the division alone, 4 pairs per AVX2 instruction from precomputed r^2, take
-//! 107-117 us for the 101 602 listed pairs of the reference bed on 1 thread (1.05-1.15 ns per pair,
-//! two runs of `cargo bench --bench electrostatics -- coulomb_divider_floor`, 2026-12-18; 38 us in
-//! f32): the divider's throughput, the floor of any f64 kernel with this coefficient. The whole
-//! update takes 227 us on 1 thread and 151 us on 2 (`-- coulomb_update`, the same day). The pair
-//! loop runs at about 2 x that floor because each group's chain (gather, r^2, square root,
-//! division, force, window update; about 65 cycles by the instructions' latencies) is longer than
-//! the machine can overlap with the next groups. Measured and not kept (2026-12-18, 1 thread,
-//! minimum per update against 224 us for this kernel): software pipelining, the coefficient of the
-//! next group computed before the forces of this one are applied (215 us at depth 2; 253 us at
-//! depth 3, register spills); two passes per block of 16 groups, every coefficient first, then
-//! every force (296 us against 235 us, criterion `coulomb_update/1_threads`); the coefficient from
-//! the f32 square root and division plus one f64 Newton step (304 us: a longer chain); in a
-//! standalone prototype, the pair loop alone over rows of clusters of 4 Morton-ordered slots loaded
-//! as whole vectors (1.67 x the pairs computed; 204 us, divider-bound) and the same with a
-//! divider-free inverse square root (262 us). Figures below marked `bed_coulomb_only` are minima of
-//! the development timing test that `coulomb_update` replaced.
+//! The square root and the division alone, 4 pairs per AVX2 instruction from precomputed r^2, are
+//! the divider's throughput, the floor of any f64 kernel with this coefficient (criterion
+//! `coulomb_divider_floor`). The pair loop runs at about 2 x that floor because each group's chain
+//! (gather, r^2, square root, division, force, window update; about 65 cycles by the
+//! instructions' latencies) is longer than the machine can overlap with the next groups. The
+//! figures, and the alternatives measured and not kept (software pipelining, two passes per block
+//! of groups, an f32 coefficient with a Newton step, clusters of Morton-ordered slots), are in
+//! docs/PERFORMANCE.md ("What bounds the Coulomb update").
 
 use crate::EPSILON_0;
 use crate::parallel::{split_at_bounds, thread_share};
@@ -591,10 +582,8 @@ enum RowKernel {
 impl RowKernel {
     /// The default kernel: 4 lanes, with AVX2 + FMA where the CPU has them, else the portable
     /// code of the same bits, so the forces are bit-identical on every machine. AVX-512 (8 lanes,
-    /// other round-off) only on request: on the Intel Xeon (Skylake-SP) this project first ran on
-    /// (the machine of 2026-12-17 has no AVX-512) it ran the
-    /// `contacts_coulomb` benchmark 15 % slower on 1 thread (the core clocks down for 512-bit
-    /// arithmetic, which slows the rest of the step too) and no faster on 2.
+    /// other round-off) only on request: on a Skylake-SP core 512-bit arithmetic clocks the core
+    /// down and slows the rest of the step (docs/PERFORMANCE.md, "AVX-512 Coulomb kernel").
     /// `TRIBOFLOW_COULOMB_KERNEL=portable|portable4|avx2|avx512` forces one, for measurements.
     fn detect() -> Self {
         let forced = std::env::var("TRIBOFLOW_COULOMB_KERNEL").ok();

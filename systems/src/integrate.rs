@@ -118,9 +118,8 @@ impl Kick {
     /// held force per particle, in order), and resets their forces and torques. Returns the
     /// largest |x_new - x_ref|^2 \[m^2\] over the chunk, x_ref from `reference` (one per particle:
     /// the positions of the last list build; the caller passes the origin when there is no list
-    /// and drops the value), taken here on the new position while it is in a register: as a
-    /// loop of its own after this one it cost 2.9-3.2 % of the `chargeable_50` step on one
-    /// thread, the kick 9.0-9.2 %; both together now take 10.6 % (perf, 2026-12-18).
+    /// and drops the value), taken here on the new position while it is in a register rather
+    /// than in a second loop over the chunk (docs/PERFORMANCE.md gives the measured saving).
     #[inline(always)]
     fn advance(
         &self,

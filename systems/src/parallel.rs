@@ -6,10 +6,8 @@
 //! in every loop, rather than letting rayon's work stealing hand chunks out: the particles a
 //! thread moves in the integration pass are then those whose contact forces it computed, and
 //! their data stays in its core's cache (on this machine a cache line passing between the two
-//! vCPUs took about 250 ns, docs/PERFORMANCE.md, "Thread scaling"). The `contacts` benchmark on 2
-//! threads ran 10-16 % faster than with work stealing in a period when the work-stealing build ran
-//! at 3.05-3.23e7 particle-steps/s, 0-7 % faster in one when it ran at 3.9-4.1e7 (interleaved
-//! runs, 2026-12-18).
+//! vCPUs took about 250 ns, docs/PERFORMANCE.md, "Thread scaling", which also gives the measured
+//! gain over work stealing).
 
 use rayon::prelude::*;
 use std::ops::Range;

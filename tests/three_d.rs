@@ -7,8 +7,8 @@ mod common;
 use common::*;
 use triboflow::run::{RunDir, RunOptions, run};
 use triboflow::systems::DVec3;
-use triboflow::systems::gas::GasField;
 use triboflow::systems::charging::ChargeLedger;
+use triboflow::systems::gas::GasField;
 use triboflow::systems::state::{ContactStats, Particles};
 
 const R: f64 = 5e-5;
@@ -82,7 +82,10 @@ fn oblique_wall_impact_out_of_the_plane_slides_with_the_coulomb_impulse_and_spin
         2.5 * dv_t
     );
     // Nothing leaves the plane of incidence.
-    assert!(v.y.abs() < 1e-12 && w.x.abs() < 1e-9 && w.z.abs() < 1e-9, "{v:?} {w:?}");
+    assert!(
+        v.y.abs() < 1e-12 && w.x.abs() < 1e-9 && w.z.abs() < 1e-9,
+        "{v:?} {w:?}"
+    );
     // The same impact on the Bottom wall (normal +y) gives the same numbers: the z direction is
     // treated as y is (rotation invariance of the force law, to round-off).
     let q = wall_impact(false, v_n, v_t);
@@ -133,12 +136,19 @@ fn oblique_pair_impact_along_z_slides_with_the_coulomb_impulse() {
     let (a, b) = (p.velocity[0], p.velocity[1]);
     assert!((a + b).length() < 1e-12, "momentum {:?}", a + b);
     let (wa, wb) = (p.angular_velocity[0], p.angular_velocity[1]);
-    assert!((wa - wb).length() < 1e-9 * wa.length(), "spins {wa:?} {wb:?}");
+    assert!(
+        (wa - wb).length() < 1e-9 * wa.length(),
+        "spins {wa:?} {wb:?}"
+    );
     let m = p.mass[0];
     let dp = m * (a - DVec3::new(0.25, 0.0, 0.05));
     let j_t = 0.4 * m * R * wa.length();
     let j_n = (dp.length_squared() - j_t * j_t).sqrt();
-    assert!((j_t / j_n / MU - 1.0).abs() < 1e-2, "J_t / J_n = {}", j_t / j_n);
+    assert!(
+        (j_t / j_n / MU - 1.0).abs() < 1e-2,
+        "J_t / J_n = {}",
+        j_t / j_n
+    );
     // Friction turns the spin about -y (r = +R z, F = -F_t x on the lower sphere).
     assert!(wa.y < 0.0 && wa.x == 0.0 && wa.z == 0.0, "{wa:?}");
     let swap = |v: DVec3| DVec3::new(v.x, v.z, v.y);
@@ -146,7 +156,10 @@ fn oblique_pair_impact_along_z_slides_with_the_coulomb_impulse() {
         let q = pair_impact(dimension, 1);
         for k in 0..2 {
             assert_eq!(swap(q.velocity[k]), p.velocity[k], "{dimension}");
-            assert_eq!(q.angular_velocity[k].z, -p.angular_velocity[k].y, "{dimension}");
+            assert_eq!(
+                q.angular_velocity[k].z, -p.angular_velocity[k].y,
+                "{dimension}"
+            );
         }
     }
 }
@@ -156,7 +169,11 @@ fn solid_fraction(p: &Particles, lo: DVec3, hi: DVec3) -> f64 {
     let cell = 2.0 * R;
     let dims = ((hi - lo) / cell).ceil().as_uvec3() + 1;
     let index = |x: DVec3| {
-        let c = ((x - lo) / cell).floor().max(DVec3::ZERO).as_uvec3().min(dims - 1);
+        let c = ((x - lo) / cell)
+            .floor()
+            .max(DVec3::ZERO)
+            .as_uvec3()
+            .min(dims - 1);
         ((c.z * dims.y + c.y) * dims.x + c.x) as usize
     };
     let mut cells = vec![Vec::new(); (dims.x * dims.y * dims.z) as usize];
@@ -234,7 +251,10 @@ fn settled_3d_packing_is_a_random_packing_without_deep_overlaps() {
     }
     let p = sim.particles().clone();
     let speed = p.velocity.iter().map(|v| v.length()).fold(0.0, f64::max);
-    assert!(speed < 1e-2, "the bed has not settled: max speed {speed} m/s");
+    assert!(
+        speed < 1e-2,
+        "the bed has not settled: max speed {speed} m/s"
+    );
     let top = p.position.iter().map(|x| x.y).fold(0.0, f64::max);
     let lo = DVec3::splat(3.0 * R);
     let hi = DVec3::new(1.5e-3 - 3.0 * R, top - 4.0 * R, 1.5e-3 - 3.0 * R);
@@ -314,7 +334,10 @@ fn charging_conserves_charge_in_3d() {
     let transfers = (stats.particle_collisions + stats.wall_collisions) as f64;
     let q_max = p.charge.iter().fold(0.0f64, |m, q| m.max(q.abs()));
     let total = p.charge.iter().sum::<f64>() + ledger.total();
-    assert!(stats.wall_collisions > 100 && stats.particle_collisions > 1000, "{stats:?}");
+    assert!(
+        stats.wall_collisions > 100 && stats.particle_collisions > 1000,
+        "{stats:?}"
+    );
     assert!(ledger.to_ground != 0.0, "the walls took no charge");
     assert!(
         total.abs() <= 4.0 * transfers * f64::EPSILON * q_max,
@@ -335,7 +358,15 @@ fn charging_conserves_charge_in_3d() {
 fn run_files(scenario: &str, dir: &std::path::Path, name: &str, threads: usize) -> [String; 2] {
     let mut sim = build(scenario, dir.to_path_buf());
     let out = RunDir::create(&dir.join(name)).unwrap();
-    run(&mut sim, &out, &RunOptions { threads, ..Default::default() }).unwrap();
+    run(
+        &mut sim,
+        &out,
+        &RunOptions {
+            threads,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     ["timeseries.csv", "final_state.csv"].map(|f| std::fs::read_to_string(out.file(f)).unwrap())
 }
 
@@ -354,15 +385,30 @@ fn coupled_3d_run_is_bit_identical_on_one_and_two_threads_and_across_a_checkpoin
     // Stopped after 11111 steps (between checkpoints), resumed from the last checkpoint.
     let mut sim = build(&scenario, dir.path().to_path_buf());
     let out = RunDir::create(&dir.path().join("split")).unwrap();
-    let stop = RunOptions { threads: 2, max_steps: Some(11_111), ..Default::default() };
+    let stop = RunOptions {
+        threads: 2,
+        max_steps: Some(11_111),
+        ..Default::default()
+    };
     assert_eq!(run(&mut sim, &out, &stop).unwrap().steps, 11_111);
     drop(sim);
     let mut resumed =
         triboflow::cli::resume_simulation(&out.0, None, &triboflow::Registry::builtin()).unwrap();
-    run(&mut resumed, &out, &RunOptions { threads: 1, ..Default::default() }).unwrap();
+    run(
+        &mut resumed,
+        &out,
+        &RunOptions {
+            threads: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let split = ["timeseries.csv", "final_state.csv"]
         .map(|f| std::fs::read_to_string(out.file(f)).unwrap());
-    assert!(split == one, "the resumed run differs from the uninterrupted one");
+    assert!(
+        split == one,
+        "the resumed run differs from the uninterrupted one"
+    );
 }
 
 /// 1200 spheres (W/A = 9.63 Pa) fluidized at v_g = 30 mm/s (about 5 U_mf)

@@ -89,6 +89,8 @@ pub(super) struct Scenario {
     pub name: Option<String>,
     /// Column width (x) and height (y) \[m\].
     pub column: Option<(f64, f64)>,
+    /// Column depth (z) \[m\] of a 3D run (`dimension: ThreeD`); None in quasi-2D.
+    pub depth: Option<f64>,
     /// The walls: side (`Left`, `Right`, `Bottom`, `Top`, `Front`, `Back`) and whether it is a
     /// grounded conductor.
     pub walls: Vec<(String, bool)>,
@@ -133,6 +135,9 @@ pub(super) fn read_scenario(run_dir: &Path) -> Scenario {
                 .collect()
         })
         .unwrap_or_default();
+    let depth =
+        field(&text, "column").and_then(|col| number(field(&col[col.find('(')?..], "depth")?));
+    let three_d = field(&text, "dimension").is_some_and(|d| d.starts_with("ThreeD"));
     let inlet_velocity = values_anywhere(&text, "inlet_velocity").find_map(number);
     let gas_cells = values_anywhere(&text, "cells").find_map(|v| {
         let inner = v.strip_prefix('(')?;
@@ -144,6 +149,7 @@ pub(super) fn read_scenario(run_dir: &Path) -> Scenario {
     Scenario {
         name,
         column,
+        depth: depth.filter(|_| three_d),
         walls,
         inlet_velocity,
         gas_cells,
@@ -380,10 +386,12 @@ pub(super) fn pick(frames: &[Frame], times: Option<&[f64]>) -> Vec<Frame> {
     chosen
 }
 
-/// One particle of a snapshot, in the x-y plane: position and radius \[m\], charge \[C\].
+/// One particle of a snapshot: position and radius \[m\], charge \[C\].
+#[derive(Clone)]
 pub(super) struct Particle {
     pub x: f64,
     pub y: f64,
+    pub z: f64,
     pub radius: f64,
     pub charge: f64,
 }
@@ -393,12 +401,14 @@ pub(super) fn read_particles(path: &Path) -> Result<Vec<Particle>> {
     let csv = Csv::read(path)?.with_context(|| format!("{} disappeared", path.display()))?;
     let x = csv.required("x")?;
     let y = csv.required("y")?;
+    let z = csv.numeric("z")?.unwrap_or_else(|| vec![0.0; x.len()]);
     let radius = csv.required("radius")?;
     let charge = csv.numeric("charge")?.unwrap_or_else(|| vec![0.0; x.len()]);
     Ok((0..x.len())
         .map(|i| Particle {
             x: x[i],
             y: y[i],
+            z: z[i],
             radius: radius[i],
             charge: charge[i],
         })
@@ -491,6 +501,10 @@ mod tests {
         assert_eq!(s.inlet_velocity, Some(0.05));
         assert_eq!(s.gas_cells, Some((10, 80)));
         assert!(s.chargeable);
+        assert_eq!(s.depth, None, "a quasi-2D run has no depth to slice");
+        let three_d = text.replace("name: \"case\",", "name: \"case\",\n    dimension: ThreeD,");
+        std::fs::write(dir.path().join("scenario.ron"), three_d).unwrap();
+        assert_eq!(read_scenario(dir.path()).depth, Some(0.0001));
 
         let empty = tempfile::tempdir().unwrap();
         let s = read_scenario(empty.path());

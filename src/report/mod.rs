@@ -164,7 +164,8 @@ struct Run {
 /// `charge.png`, `coordination_number.png`, `collision_rate.png`, `granular_temperature.png`,
 /// `pressure_drop.png`, `bed_height.png` (runs overlaid; a figure no run has data for is
 /// skipped), per run and chosen time `<run>_charge_density_<time>.png` and
-/// `<run>_bed_<time>.png`, and `summary.md` embedding them with a table of end-of-run values.
+/// `<run>_bed_<time>.png` (3D: the side view, and `<run>_slice_<time>.png` the mid-depth
+/// slice), and `summary.md` embedding them with a table of end-of-run values.
 /// Every file is written atomically (temporary file, then rename).
 pub fn write_report(
     run_dirs: &[PathBuf],
@@ -402,10 +403,16 @@ fn run_figures(
             .notes
             .push(format!("{}: no charge-density maps", run.name));
     }
+    // In 3D the map sums the charge over the depth: a depth-integrated (surface) density.
+    let density = if run.scenario.depth.is_some() {
+        "depth-integrated charge density"
+    } else {
+        "surface charge density"
+    };
     for frame in maps {
         let map = data::read_map(&frame.path, run.column)?;
         let file = format!("{}_charge_density_{}.png", run.stem, tag(&frame));
-        let title = format!("{}: surface charge density, {}", run.name, when(&frame));
+        let title = format!("{}: {density}, {}", run.name, when(&frame));
         plot::charge_density(&out.join(&file), &title, &map)?;
         writeln!(
             md,
@@ -430,12 +437,51 @@ fn run_figures(
             continue;
         };
         let file = format!("{}_bed_{}.png", run.stem, tag(&frame));
-        let title = format!("{}: particles by charge, {}", run.name, when(&frame));
+        let Some(depth) = run.scenario.depth else {
+            let title = format!("{}: particles by charge, {}", run.name, when(&frame));
+            plot::bed(&out.join(&file), &title, &particles, domain)?;
+            writeln!(md, "### Bed, {}\n\n![{title}]({file})\n", when(&frame))?;
+            summary.files.push(out.join(file));
+            continue;
+        };
+        let title = format!("{}: side view by charge, {}", run.name, when(&frame));
         plot::bed(&out.join(&file), &title, &particles, domain)?;
-        writeln!(md, "### Bed, {}\n\n![{title}]({file})\n", when(&frame))?;
+        writeln!(
+            md,
+            "### Bed (side view), {}\n\n![{title}]({file})\n",
+            when(&frame)
+        )?;
+        summary.files.push(out.join(file));
+        let file = format!("{}_slice_{}.png", run.stem, tag(&frame));
+        let title = format!("{}: mid-depth slice by charge, {}", run.name, when(&frame));
+        plot::bed(
+            &out.join(&file),
+            &title,
+            &mid_depth_slice(&particles, depth),
+            domain,
+        )?;
+        writeln!(
+            md,
+            "### Bed (mid-depth slice), {}\n\n![{title}]({file})\n",
+            when(&frame)
+        )?;
         summary.files.push(out.join(file));
     }
     Ok(())
+}
+
+/// The section of a 3D bed by the plane z = depth / 2: each sphere the plane cuts, as its
+/// circle of section (radius sqrt(R^2 - (z - depth/2)^2)).
+fn mid_depth_slice(particles: &[data::Particle], depth: f64) -> Vec<data::Particle> {
+    let z = 0.5 * depth;
+    particles
+        .iter()
+        .filter(|p| (p.z - z).abs() < p.radius)
+        .map(|p| data::Particle {
+            radius: (p.radius * p.radius - (p.z - z).powi(2)).sqrt(),
+            ..p.clone()
+        })
+        .collect()
 }
 
 /// Height \[m\] of a bed picture of a column `w` x `h`: 1.1 x the highest particle top, so that the
@@ -618,5 +664,38 @@ fn trimmed_time(t: f64) -> String {
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     } else {
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The mid-depth slice keeps the spheres the plane z = depth/2 cuts, each as its circle of
+    /// section: at a distance 0.6 R from the plane, radius 0.8 R (3-4-5); a sphere 1.01 R away
+    /// is not cut.
+    #[test]
+    fn mid_depth_slice_keeps_the_circles_of_section() {
+        let r = 5e-5;
+        let at = |z: f64| data::Particle {
+            x: 1e-3,
+            y: 1e-3,
+            z,
+            radius: r,
+            charge: 1e-15,
+        };
+        let depth = 1e-3;
+        let slice = mid_depth_slice(
+            &[at(0.5e-3), at(0.5e-3 + 0.6 * r), at(0.5e-3 - 1.01 * r)],
+            depth,
+        );
+        assert_eq!(slice.len(), 2);
+        assert_eq!(slice[0].radius, r);
+        assert!(
+            (slice[1].radius / (0.8 * r) - 1.0).abs() < 1e-12,
+            "{}",
+            slice[1].radius
+        );
+        assert_eq!(slice[1].charge, 1e-15);
     }
 }

@@ -239,7 +239,11 @@ fn bed_panel(
             NEUTRAL
         }
     };
-    chart.draw_series(particles.iter().map(|p| {
+    // Seen from the front (the Front wall, z = 0): drawn from the back (largest z) forward, so
+    // that in 3D a particle hides those behind it (a quasi-2D bed keeps its order).
+    let mut in_view: Vec<&Particle> = particles.iter().collect();
+    in_view.sort_by(|a, b| b.z.total_cmp(&a.z));
+    chart.draw_series(in_view.into_iter().map(|p| {
         let radius = (p.radius * 1e3 * px_per_mm).round().max(1.0) as i32;
         Circle::new((p.x * 1e3, p.y * 1e3), radius, colour(p.charge).filled())
     }))?;

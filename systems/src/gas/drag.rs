@@ -20,7 +20,7 @@
 //! the pressure forces on gas and particles add up exactly to -grad p. The forces are held and
 //! added to the particles on every DEM step until the next gas step.
 
-use super::field::{GasField, Nodes};
+use super::field::{ChunkDeposit, GasField, Nodes};
 use crate::parallel::{CHUNK, thread_share};
 use crate::state::{HeldForces, Particles};
 use bevy_ecs::prelude::*;
@@ -115,8 +115,9 @@ pub fn di_felice_force(d: f64, eps: f64, slip: DVec3, rho: f64, mu: f64) -> DVec
 
 /// First half of the coupling at a gas step: beta_p of every particle from the current gas
 /// state, spread onto the faces (`drag_coefficient`, `drag_particle_momentum`; zero unless
-/// `two_way`). Parallel over the fixed particle chunks, each spreading into its own face
-/// buffers, which are then added in chunk order (deterministic on any thread count).
+/// `two_way`). Parallel over the fixed particle chunks, each spreading into its own part of the
+/// face arrays ([`ChunkDeposit`]), the parts then added in chunk order (deterministic on any
+/// thread count).
 pub fn drag_coefficients(
     field: &mut GasField,
     p: &Particles,
@@ -141,22 +142,15 @@ fn drag_coefficients_k<const K: usize>(
     let grid = f.grid;
     let mu = f.gas.viscosity;
     let active = [grid.active(0), grid.active(1), grid.active(2)];
-    let sizes = [grid.faces(0), grid.faces(1), grid.faces(2)];
-    // Per chunk and active axis a: [sum w beta | sum w beta v_a], 2 faces(a) values.
-    let buffers: Vec<[Vec<f64>; 3]> = forces
+    // Per chunk: beta of each particle and its face stencils; with `two_way`, per active axis
+    // a the parts of sum w beta and sum w beta v_a over the faces the chunk reaches.
+    let parts: Vec<[Option<(ChunkDeposit, ChunkDeposit)>; 3]> = forces
         .beta
         .par_chunks_mut(CHUNK)
         .enumerate()
         .with_min_len(thread_share(p.len().div_ceil(CHUNK)))
         .map(|(c, betas)| {
-            let mut buf: [Vec<f64>; 3] = Default::default();
-            if two_way {
-                for a in 0..3 {
-                    if active[a] {
-                        buf[a] = vec![0.0; 2 * sizes[a]];
-                    }
-                }
-            }
+            let mut stencils: Vec<[Nodes<K>; 3]> = Vec::with_capacity(betas.len());
             for (k, beta) in betas.iter_mut().enumerate() {
                 let i = c * CHUNK + k;
                 let (x, v) = (p.position[i], p.velocity[i]);
@@ -172,36 +166,33 @@ fn drag_coefficients_k<const K: usize>(
                         u[a] = faces[a].interpolate(&f.velocity[a]);
                     }
                 }
-                let b = di_felice_coefficient(2.0 * p.radius[i], eps, (u - v).length(), rho, mu);
-                *beta = b;
-                if two_way {
-                    for a in 0..3 {
-                        if active[a] {
-                            let (sum_b, sum_bv) = buf[a].split_at_mut(sizes[a]);
-                            faces[a].deposit(sum_b, b);
-                            faces[a].deposit(sum_bv, b * v[a]);
-                        }
-                    }
-                }
+                *beta = di_felice_coefficient(2.0 * p.radius[i], eps, (u - v).length(), rho, mu);
+                stencils.push(faces);
             }
-            buf
+            [0, 1, 2].map(|a| {
+                if !(two_way && active[a]) {
+                    return None;
+                }
+                let span = || ChunkDeposit::spanning(stencils.iter().map(|s| &s[a]));
+                let (mut sum_b, mut sum_bv) = (span(), span());
+                for (k, s) in stencils.iter().enumerate() {
+                    let (b, i) = (betas[k], c * CHUNK + k);
+                    sum_b.deposit(&s[a], b);
+                    sum_bv.deposit(&s[a], b * p.velocity[i][a]);
+                }
+                Some((sum_b, sum_bv))
+            })
         })
         .collect();
     for a in 0..3 {
         field.drag_coefficient[a].fill(0.0);
         field.drag_particle_momentum[a].fill(0.0);
     }
-    for buf in &buffers {
-        for a in 0..3 {
-            if buf[a].is_empty() {
-                continue;
-            }
-            let (sum_b, sum_bv) = buf[a].split_at(sizes[a]);
-            for (acc, x) in field.drag_coefficient[a].iter_mut().zip(sum_b) {
-                *acc += x;
-            }
-            for (acc, x) in field.drag_particle_momentum[a].iter_mut().zip(sum_bv) {
-                *acc += x;
+    for part in &parts {
+        for (a, axis) in part.iter().enumerate() {
+            if let Some((sum_b, sum_bv)) = axis {
+                sum_b.add_to(&mut field.drag_coefficient[a]);
+                sum_bv.add_to(&mut field.drag_particle_momentum[a]);
             }
         }
     }

@@ -183,6 +183,51 @@ impl<const K: usize> Nodes<K> {
     }
 }
 
+/// The deposits of one particle chunk onto a node array, kept only over the index range
+/// `start..start + values.len()` that the chunk's stencils reach. Particles are renumbered by
+/// position (`neighbour_grid`'s `sort_every`), so a chunk of 256 reaches a small part of the
+/// grid: adding every chunk's part in chunk order costs O(particles) instead of O(chunks x
+/// nodes), and gives the sums of whole-grid chunk buffers bit for bit (their other entries are
+/// exact zeros, and adding +0.0 changes no sum).
+pub struct ChunkDeposit {
+    start: usize,
+    values: Vec<f64>,
+}
+
+impl ChunkDeposit {
+    /// A zeroed part covering every node of `stencils` (empty if there are none).
+    pub fn spanning<'a, const K: usize>(stencils: impl IntoIterator<Item = &'a Nodes<K>>) -> Self {
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for s in stencils {
+            for &k in &s.index {
+                lo = lo.min(k);
+                hi = hi.max(k + 1);
+            }
+        }
+        let start = lo.min(hi);
+        ChunkDeposit {
+            start,
+            values: vec![0.0; hi - start],
+        }
+    }
+
+    /// `values[index_k] += w_k x` (the node indices of the whole array).
+    #[inline(always)]
+    pub fn deposit<const K: usize>(&mut self, nodes: &Nodes<K>, x: f64) {
+        for k in 0..K {
+            self.values[nodes.index[k] - self.start] += nodes.weight[k] * x;
+        }
+    }
+
+    /// Adds this part into the whole array `total`.
+    pub fn add_to(&self, total: &mut [f64]) {
+        let part = &mut total[self.start..self.start + self.values.len()];
+        for (acc, x) in part.iter_mut().zip(&self.values) {
+            *acc += x;
+        }
+    }
+}
+
 /// The axis weights of one point, from which its cell stencil and the face stencils of every
 /// axis are assembled (the transverse weights of a face stencil are the cell weights).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -20,7 +20,7 @@
 //! monolayer with D = d: eps = 1 - pi/(3 sqrt 3) = 0.395), so it acts only on smoothing artefacts.
 //! The raw value is kept in `GasField::raw_porosity`.
 
-use super::field::{GasField, Nodes};
+use super::field::{ChunkDeposit, GasField, Nodes};
 use crate::parallel::map_chunks;
 use crate::state::Particles;
 use bevy_ecs::prelude::*;
@@ -81,8 +81,8 @@ pub struct SolidDeposit {
 }
 
 /// Solid volume (or, for `Hoomans`, disc area) deposited in every cell and on every face: per
-/// fixed particle chunk into its own buffers (in parallel), the buffers added in chunk order
-/// (deterministic on any thread count). Each sums to the particles' total volume (area).
+/// fixed particle chunk into its own part of the cell and face arrays ([`ChunkDeposit`], in
+/// parallel), the parts added in chunk order (deterministic on any thread count). Each sums to the particles' total volume (area).
 pub fn deposit_solid(field: &GasField, p: &Particles, mapping: PorosityMapping) -> SolidDeposit {
     if field.grid.n[2] == 1 {
         deposit_solid_k::<4>(field, p, mapping)
@@ -97,43 +97,53 @@ fn deposit_solid_k<const K: usize>(
     mapping: PorosityMapping,
 ) -> SolidDeposit {
     let grid = field.grid;
-    let nc = grid.cells();
     let active = [grid.active(0), grid.active(1), grid.active(2)];
     let face_len = |a: usize| if active[a] { grid.faces(a) } else { 0 };
-    let buffers = map_chunks(p.len(), |range| {
-        let mut d = SolidDeposit {
-            cells: vec![0.0; nc],
-            faces: [0, 1, 2].map(|a| vec![0.0; face_len(a)]),
-        };
-        for i in range {
-            let r = p.radius[i];
-            let amount = match mapping {
-                PorosityMapping::Volume => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
-                PorosityMapping::Hoomans => std::f64::consts::PI * r * r,
-            };
-            let w = grid.point_weights(p.position[i]);
-            let nodes: Nodes<K> = grid.cell_nodes(&w);
-            nodes.deposit(&mut d.cells, amount);
-            for (a, faces) in d.faces.iter_mut().enumerate() {
+    // Per chunk: each particle's solid amount, cell stencil and face stencils (the cell stencil
+    // again on inactive axes, unused), then the parts of the cell and face arrays they reach.
+    let parts = map_chunks(p.len(), |range| {
+        let stencils: Vec<(f64, Nodes<K>, [Nodes<K>; 3])> = range
+            .map(|i| {
+                let r = p.radius[i];
+                let amount = match mapping {
+                    PorosityMapping::Volume => 4.0 / 3.0 * std::f64::consts::PI * r * r * r,
+                    PorosityMapping::Hoomans => std::f64::consts::PI * r * r,
+                };
+                let w = grid.point_weights(p.position[i]);
+                let cell: Nodes<K> = grid.cell_nodes(&w);
+                let faces = [0, 1, 2].map(|a| {
+                    if active[a] {
+                        grid.face_nodes(a, &w)
+                    } else {
+                        cell
+                    }
+                });
+                (amount, cell, faces)
+            })
+            .collect();
+        let mut cells = ChunkDeposit::spanning(stencils.iter().map(|s| &s.1));
+        let mut faces = [0, 1, 2].map(|a| {
+            ChunkDeposit::spanning(stencils.iter().filter(|_| active[a]).map(|s| &s.2[a]))
+        });
+        for (amount, cell, face) in &stencils {
+            cells.deposit(cell, *amount);
+            for a in 0..3 {
                 if active[a] {
-                    let nodes: Nodes<K> = grid.face_nodes(a, &w);
-                    nodes.deposit(faces, amount);
+                    faces[a].deposit(&face[a], *amount);
                 }
             }
         }
-        d
+        (cells, faces)
     });
     let mut total = SolidDeposit {
-        cells: vec![0.0; nc],
+        cells: vec![0.0; grid.cells()],
         faces: [0, 1, 2].map(|a| vec![0.0; face_len(a)]),
     };
-    for b in &buffers {
-        for (acc, x) in total.cells.iter_mut().zip(&b.cells) {
-            *acc += x;
-        }
+    for (cells, faces) in &parts {
+        cells.add_to(&mut total.cells);
         for a in 0..3 {
-            for (acc, x) in total.faces[a].iter_mut().zip(&b.faces[a]) {
-                *acc += x;
+            if active[a] {
+                faces[a].add_to(&mut total.faces[a]);
             }
         }
     }

@@ -1,5 +1,6 @@
 //! A simulation: the ECS world built from a scenario and its step schedule.
 
+use crate::checkpoint::{Encoding, State};
 use crate::registry::Install;
 use crate::scenario::{DimensionSpec, LoadedScenario, ParticleSource, Scenario, Side};
 use anyhow::{Context, Result, bail};
@@ -123,7 +124,7 @@ pub struct TimeSeries {
 }
 
 type SaveFn = fn(&World) -> Result<Vec<u8>>;
-type LoadFn = fn(&mut World, &[u8]) -> Result<()>;
+type LoadFn = fn(&mut World, &[u8], Encoding) -> Result<()>;
 
 /// Resources that a checkpoint carries, by name.
 #[derive(Resource, Default)]
@@ -132,10 +133,14 @@ pub struct Persisted(pub BTreeMap<&'static str, (SaveFn, LoadFn)>);
 impl Persisted {
     pub fn add<R: Resource + Serialize + DeserializeOwned>(&mut self, name: &'static str) {
         fn save<R: Resource + Serialize>(w: &World) -> Result<Vec<u8>> {
-            Ok(bincode::serialize(w.resource::<R>())?)
+            Encoding::encode(w.resource::<R>())
         }
-        fn load<R: Resource + DeserializeOwned>(w: &mut World, bytes: &[u8]) -> Result<()> {
-            w.insert_resource(bincode::deserialize::<R>(bytes)?);
+        fn load<R: Resource + DeserializeOwned>(
+            w: &mut World,
+            bytes: &[u8],
+            encoding: Encoding,
+        ) -> Result<()> {
+            w.insert_resource(encoding.decode::<R>(bytes)?);
             Ok(())
         }
         self.0.insert(name, (save::<R>, load::<R>));
@@ -158,12 +163,8 @@ impl Simulation {
 
     /// Rebuilds the simulation of a checkpoint: the world of the scenario with every persisted
     /// resource restored (the particle source of the scenario is not read again).
-    pub fn resume(loaded: &LoadedScenario, state: &BTreeMap<String, Vec<u8>>) -> Result<Self> {
-        let particles: Particles = bincode::deserialize(
-            state
-                .get("particles")
-                .context("checkpoint has no particles")?,
-        )?;
+    pub fn resume(loaded: &LoadedScenario, state: &State) -> Result<Self> {
+        let particles: Particles = state.decode("particles")?;
         check_restored_particles(&particles, loaded.scenario.species.len())?;
         let mut sim = Self::build(loaded, Some(particles))?;
         let dt = sim.clock().dt;
@@ -422,20 +423,25 @@ impl Simulation {
     }
 
     /// Serialises every persisted resource, by name.
-    pub fn save_state(&self) -> Result<BTreeMap<String, Vec<u8>>> {
+    pub fn save_state(&self) -> Result<State> {
         let p = self.world.resource::<Persisted>();
-        p.0.iter()
-            .map(|(name, (save, _))| {
-                Ok((
-                    name.to_string(),
-                    save(&self.world).with_context(|| format!("saving {name}"))?,
-                ))
-            })
-            .collect()
+        let resources =
+            p.0.iter()
+                .map(|(name, (save, _))| {
+                    Ok((
+                        name.to_string(),
+                        save(&self.world).with_context(|| format!("saving {name}"))?,
+                    ))
+                })
+                .collect::<Result<_>>()?;
+        Ok(State {
+            encoding: Encoding::Postcard,
+            resources,
+        })
     }
 
     /// Restores the persisted resources saved by [`Simulation::save_state`].
-    pub fn load_state(&mut self, state: &BTreeMap<String, Vec<u8>>) -> Result<()> {
+    pub fn load_state(&mut self, state: &State) -> Result<()> {
         let entries: Vec<(&'static str, LoadFn)> = self
             .world
             .resource::<Persisted>()
@@ -445,9 +451,11 @@ impl Simulation {
             .collect();
         for (name, load) in entries {
             let bytes = state
+                .resources
                 .get(name)
                 .with_context(|| format!("checkpoint has no `{name}`"))?;
-            load(&mut self.world, bytes).with_context(|| format!("restoring {name}"))?;
+            load(&mut self.world, bytes, state.encoding)
+                .with_context(|| format!("restoring {name}"))?;
         }
         Ok(())
     }

@@ -195,9 +195,99 @@ fn corrupted_or_incompatible_checkpoints_are_refused() {
     other.extend_from_slice(&sum.to_le_bytes());
     std::fs::write(&path, &other).unwrap();
     let e = Checkpoint::read(&path).err().unwrap().to_string();
-    assert!(e.contains("format 99"), "{e}");
+    assert!(e.contains("format 99 is not one this build reads"), "{e}");
     let e = triboflow::cli::resume_simulation(&out.0, None, &triboflow::Registry::builtin())
         .err()
         .unwrap();
     assert!(format!("{e:#}").contains("format 99"));
+}
+
+/// A checkpoint of format 4 (bincode 1.3's encoding), written by the build of commit 37762b8
+/// (`triboflow run scenarios/quickstart.ron --set particles.Insert.count=100 --set name=format4
+/// --until 0.001`), resumes to the bits that build gives when it resumes it (its
+/// `triboflow resume DIR --until 0.002` wrote `expected/`), and the checkpoint written then is
+/// of this build's format.
+#[test]
+fn format_4_checkpoint_resumes_to_the_bits_of_the_build_that_wrote_it() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/format4");
+    let tmp = common::temp_dir();
+    let dir = tmp.path().join("format4");
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in [
+        "checkpoint.bin",
+        "scenario.ron",
+        "timeseries.csv",
+        "run_log.csv",
+    ] {
+        std::fs::copy(data.join(f), dir.join(f)).unwrap();
+    }
+    let before = Checkpoint::read(&dir.join("checkpoint.bin")).unwrap();
+    assert_eq!(
+        before.state.encoding,
+        triboflow::checkpoint::Encoding::Bincode1
+    );
+    let mut sim =
+        triboflow::cli::resume_simulation(&dir, Some(0.002), &triboflow::Registry::builtin())
+            .unwrap();
+    run(&mut sim, &RunDir(dir.clone()), &RunOptions::default()).unwrap();
+    for f in FILES {
+        assert!(
+            std::fs::read(dir.join(f)).unwrap()
+                == std::fs::read(data.join("expected").join(f)).unwrap(),
+            "{f} differs from the one of the build that wrote the checkpoint"
+        );
+    }
+    let after = Checkpoint::read(&dir.join("checkpoint.bin")).unwrap();
+    assert_eq!(
+        after.state.encoding,
+        triboflow::checkpoint::Encoding::Postcard
+    );
+    assert!(after.step > before.step);
+}
+
+/// Figures of docs/PERFORMANCE.md ("Checkpoint format"): the size of a run directory's
+/// checkpoint and of the same state in this build's format, and the best of 5 times of reading
+/// each and of writing the new one. `TRIBOFLOW_CHECKPOINT_DIR=DIR cargo test --release --test
+/// checkpoint -- --ignored --nocapture checkpoint_figures` (DIR: a copy of a run directory).
+#[test]
+#[ignore = "a measurement: needs TRIBOFLOW_CHECKPOINT_DIR"]
+fn checkpoint_figures() {
+    let dir = std::path::PathBuf::from(std::env::var("TRIBOFLOW_CHECKPOINT_DIR").unwrap());
+    let best = |f: &mut dyn FnMut()| {
+        (0..5)
+            .map(|_| {
+                let t = std::time::Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let old = dir.join("checkpoint.bin");
+    let read_old = best(&mut || drop(Checkpoint::read(&old).unwrap()));
+    let ckpt = Checkpoint::read(&old).unwrap();
+    let sim =
+        triboflow::cli::resume_simulation(&dir, None, &triboflow::Registry::builtin()).unwrap();
+    let new = dir.join("checkpoint_new.bin");
+    let write_new = best(&mut || {
+        Checkpoint::new(
+            sim.scenario.to_ron(),
+            sim.clock().step,
+            sim.save_state().unwrap(),
+        )
+        .write(&new)
+        .unwrap()
+    });
+    let read_new = best(&mut || drop(Checkpoint::read(&new).unwrap()));
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len();
+    println!(
+        "{} particles, step {}: {:?} {} bytes, read {:.1} ms; format 5 {} bytes, write {:.1} ms, read {:.1} ms",
+        sim.particles().len(),
+        ckpt.step,
+        ckpt.state.encoding,
+        size(&old),
+        read_old * 1e3,
+        size(&new),
+        write_new * 1e3,
+        read_new * 1e3
+    );
 }

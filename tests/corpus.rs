@@ -181,10 +181,12 @@ fn forge(run: &Path, change: impl FnOnce(&mut triboflow::systems::state::Particl
     let path = run.join("checkpoint.bin");
     let ckpt = Checkpoint::read(&path).unwrap();
     let mut state = ckpt.state.clone();
-    let mut p: triboflow::systems::state::Particles =
-        bincode::deserialize(&state["particles"]).unwrap();
+    let mut p: triboflow::systems::state::Particles = state.decode("particles").unwrap();
     change(&mut p);
-    state.insert("particles".into(), bincode::serialize(&p).unwrap());
+    state.resources.insert(
+        "particles".into(),
+        triboflow::checkpoint::Encoding::encode(&p).unwrap(),
+    );
     Checkpoint::new(ckpt.scenario.clone(), ckpt.step, state)
         .write(&path)
         .unwrap();

@@ -14,6 +14,7 @@ pub mod run;
 pub mod scenario;
 pub mod simulation;
 pub mod study;
+pub mod table;
 
 pub use registry::{Install, ParamDoc, Registry, SystemPlugin};
 pub use scenario::Scenario;

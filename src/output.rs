@@ -12,6 +12,7 @@
 //! - `checkpoint.bin`: the whole state, for `triboflow resume`.
 
 use crate::simulation::TimeSeries;
+use crate::table::{Quote, Table, csv_text};
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use std::fmt::Write as _;
@@ -38,14 +39,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// The time series as CSV text (header, then rows; shortest round-trip number format).
 pub fn timeseries_csv(ts: &TimeSeries) -> String {
-    let mut s = ts.header.join(",");
-    s.push('\n');
-    for row in &ts.rows {
-        let cells: Vec<String> = row.iter().map(|v| format!("{v:e}")).collect();
-        s += &cells.join(",");
-        s.push('\n');
-    }
-    s
+    csv_text(
+        &ts.header,
+        ts.rows
+            .iter()
+            .map(|row| row.iter().map(|v| format!("{v:e}"))),
+        Quote::Needed,
+    )
 }
 
 /// Header of particle CSV files.
@@ -53,30 +53,26 @@ pub const PARTICLE_CSV_HEADER: &str = "id,x,y,z,radius,species,vx,vy,vz,wx,wy,wz
 
 /// The particles as CSV (`PARTICLE_CSV_HEADER`), numbers exact (round-trip).
 pub fn particles_csv(p: &Particles, species: &SpeciesTable) -> String {
-    let mut s = String::with_capacity(p.len() * 200);
-    s += PARTICLE_CSV_HEADER;
-    s.push('\n');
-    for i in 0..p.len() {
-        let (x, v, w) = (p.position[i], p.velocity[i], p.angular_velocity[i]);
-        let _ = writeln!(
-            s,
-            "{},{:e},{:e},{:e},{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
-            p.id[i],
-            x.x,
-            x.y,
-            x.z,
-            p.radius[i],
-            species.species[p.species[i] as usize].name,
-            v.x,
-            v.y,
-            v.z,
-            w.x,
-            w.y,
-            w.z,
-            p.charge[i]
-        );
-    }
-    s
+    let header: Vec<&str> = PARTICLE_CSV_HEADER.split(',').collect();
+    csv_text(
+        &header,
+        (0..p.len()).map(|i| {
+            let (x, v, w) = (p.position[i], p.velocity[i], p.angular_velocity[i]);
+            let numbers = [x.x, x.y, x.z, p.radius[i]]
+                .into_iter()
+                .map(|a| format!("{a:e}"));
+            [p.id[i].to_string()]
+                .into_iter()
+                .chain(numbers)
+                .chain([species.species[p.species[i] as usize].name.clone()])
+                .chain(
+                    [v.x, v.y, v.z, w.x, w.y, w.z, p.charge[i]]
+                        .into_iter()
+                        .map(|a| format!("{a:e}")),
+                )
+        }),
+        Quote::Needed,
+    )
 }
 
 /// Reads particles from CSV: `id,x,y,z,radius` required (metres), then optional `species`
@@ -123,13 +119,9 @@ pub fn read_particles_csv_lines(
     species: &SpeciesTable,
     default_species: Option<&str>,
 ) -> Result<(Particles, Vec<usize>)> {
-    let text = read_text(path)?;
-    let mut lines = text.lines().enumerate();
-    let header: Vec<&str> = lines
-        .next()
-        .map(|(_, h)| h.split(',').map(str::trim).collect())
-        .unwrap_or_default();
-    let col = |name: &str| header.iter().position(|h| *h == name);
+    let table = Table::parse(path, &read_text(path)?)?;
+    let header = &table.header;
+    let col = |name: &str| table.column(name);
     let need = |c: &str| {
         col(c).with_context(|| {
             format!(
@@ -166,35 +158,29 @@ pub fn read_particles_csv_lines(
     let mut p = Particles::default();
     let mut rows = Vec::new();
     let mut first_line_of_id = std::collections::HashMap::new();
-    for (k, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+    for (line, cells) in &table.rows {
+        let line = *line;
         if cells.len() < header.len() {
             bail!(
-                "{}:{}: {} columns, the header has {} (a truncated file?)",
+                "{}:{line}: {} columns, the header has {} (a truncated file?)",
                 path.display(),
-                k + 1,
                 cells.len(),
                 header.len()
             );
         }
         let num = |c: usize| -> Result<f64> {
-            let cell = cells[c];
+            let cell = &cells[c];
             let value = cell.parse::<f64>().with_context(|| {
                 format!(
-                    "{}:{}: `{cell}` is not a number (column `{}`)",
+                    "{}:{line}: `{cell}` is not a number (column `{}`)",
                     path.display(),
-                    k + 1,
                     header[c]
                 )
             })?;
             if !value.is_finite() {
                 bail!(
-                    "{}:{}: `{cell}` in column `{}` is not finite (every value must be a finite number)",
+                    "{}:{line}: `{cell}` in column `{}` is not finite (every value must be a finite number)",
                     path.display(),
-                    k + 1,
                     header[c]
                 );
             }
@@ -208,31 +194,29 @@ pub fn read_particles_csv_lines(
         };
         let kind = match sp_c {
             Some(c) => {
-                let name = cells[c];
+                let name = &cells[c];
                 species_index(name).with_context(|| {
-                    format!("{}:{}: unknown species `{name}`", path.display(), k + 1)
+                    format!("{}:{line}: unknown species `{name}`", path.display())
                 })?
             }
             None => default_kind,
         };
         let id = cells[id_c].parse::<u64>().map_err(|_| {
             anyhow::anyhow!(
-                "{}:{}: id `{}` is not a non-negative integer",
+                "{}:{line}: id `{}` is not a non-negative integer",
                 path.display(),
-                k + 1,
-                cells[id_c]
+                &cells[id_c]
             )
         })?;
-        if let Some(first) = first_line_of_id.insert(id, k + 1) {
+        if let Some(first) = first_line_of_id.insert(id, line) {
             bail!(
-                "{}:{}: id {id} is used again (first at line {first}); ids must be unique",
-                path.display(),
-                k + 1
+                "{}:{line}: id {id} is used again (first at line {first}); ids must be unique",
+                path.display()
             );
         }
         let radius = num(r_c)?;
         if radius <= 0.0 {
-            bail!("{}:{}: radius must be > 0", path.display(), k + 1);
+            bail!("{}:{line}: radius must be > 0", path.display());
         }
         p.push(
             id,
@@ -247,7 +231,7 @@ pub fn read_particles_csv_lines(
         if let Some(c) = q_c {
             p.charge[i] = num(c)?;
         }
-        rows.push(k + 1);
+        rows.push(line);
     }
     if p.is_empty() {
         bail!("{}: no particles", path.display());
@@ -315,22 +299,27 @@ pub fn charge_maps_csv(p: &Particles, column: &triboflow_systems::state::Column)
         c[if q > 0.0 { 0 } else { 1 }] += q;
     }
     let area = dx * dy;
-    let mut s = String::from("ix,iy,x_center,y_center,positive,negative,net\n");
-    for iy in 0..n {
-        for ix in 0..n {
-            let [pos, neg] = cells[iy * n + ix];
-            let _ = writeln!(
-                s,
-                "{ix},{iy},{:e},{:e},{:e},{:e},{:e}",
-                (ix as f64 + 0.5) * dx,
-                (iy as f64 + 0.5) * dy,
-                pos / area,
-                neg / area,
-                (pos + neg) / area
-            );
-        }
-    }
-    s
+    csv_text(
+        &[
+            "ix", "iy", "x_center", "y_center", "positive", "negative", "net",
+        ],
+        (0..n * n).map(|k| {
+            let (ix, iy) = (k % n, k / n);
+            let [pos, neg] = cells[k];
+            [ix.to_string(), iy.to_string()].into_iter().chain(
+                [
+                    (ix as f64 + 0.5) * dx,
+                    (iy as f64 + 0.5) * dy,
+                    pos / area,
+                    neg / area,
+                    (pos + neg) / area,
+                ]
+                .into_iter()
+                .map(|a| format!("{a:e}")),
+            )
+        }),
+        Quote::Needed,
+    )
 }
 
 /// Snapshot writer of the charge density maps: `maps/charge_density_<STEP>.csv` and
@@ -371,10 +360,17 @@ fn steps_of(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>> {
 
 /// Writes `dir/index.csv` (`step,time,file`) listing the files `<prefix><STEP>.csv` of `dir`.
 pub fn write_step_index(dir: &Path, prefix: &str, dt: f64) -> Result<()> {
-    let mut index = String::from("step,time,file\n");
-    for s in steps_of(dir, prefix, ".csv")? {
-        index += &format!("{s},{:e},{prefix}{s:010}.csv\n", s as f64 * dt);
-    }
+    let index = csv_text(
+        &["step", "time", "file"],
+        steps_of(dir, prefix, ".csv")?.into_iter().map(|s| {
+            [
+                s.to_string(),
+                format!("{:e}", s as f64 * dt),
+                format!("{prefix}{s:010}.csv"),
+            ]
+        }),
+        Quote::Needed,
+    );
     write_atomic(&dir.join("index.csv"), index.as_bytes())
 }
 
@@ -382,19 +378,29 @@ pub fn write_step_index(dir: &Path, prefix: &str, dt: f64) -> Result<()> {
 /// 1.0) listing the files `<stem>_<STEP>.vtk` of `dir` with their times \[s\]: opening it in
 /// ParaView loads the files as one time series at the simulated times.
 pub fn write_vtk_series(dir: &Path, stem: &str, dt: f64) -> Result<()> {
+    #[derive(serde::Serialize)]
+    struct Series {
+        #[serde(rename = "file-series-version")]
+        version: &'static str,
+        files: Vec<File>,
+    }
+    #[derive(serde::Serialize)]
+    struct File {
+        name: String,
+        time: f64,
+    }
     let prefix = format!("{stem}_");
-    let files: Vec<String> = steps_of(dir, &prefix, ".vtk")?
-        .into_iter()
-        .map(|s| {
-            format!(
-                "    {{ \"name\": \"{prefix}{s:010}.vtk\", \"time\": {:e} }}",
-                s as f64 * dt
-            )
-        })
-        .collect();
-    let text = format!(
-        "{{\n  \"file-series-version\": \"1.0\",\n  \"files\": [\n{}\n  ]\n}}\n",
-        files.join(",\n")
-    );
+    let series = Series {
+        version: "1.0",
+        files: steps_of(dir, &prefix, ".vtk")?
+            .into_iter()
+            .map(|s| File {
+                name: format!("{prefix}{s:010}.vtk"),
+                time: s as f64 * dt,
+            })
+            .collect(),
+    };
+    let mut text = serde_json::to_string_pretty(&series)?;
+    text.push('\n');
     write_atomic(&dir.join(format!("{stem}.vtk.series")), text.as_bytes())
 }

@@ -303,18 +303,23 @@ pub const RUN_LOG_HEADER: &str =
 /// checkpoint and the wall time of a run is the sum of its rows.
 pub struct InvocationLog {
     path: PathBuf,
-    before: String,
+    before: Vec<Vec<String>>,
     from_time: f64,
     threads: usize,
 }
 
 impl InvocationLog {
-    /// The log of a new invocation in `dir` that starts at simulated time `from_time` [s].
+    /// The log of a new invocation in `dir` that starts at simulated time `from_time` [s]; the
+    /// earlier rows are those of a `run_log.csv` there with this header.
     pub fn start(dir: &RunDir, from_time: f64, threads: usize) -> Self {
         let path = dir.file("run_log.csv");
-        let before = match std::fs::read_to_string(&path) {
-            Ok(text) if text.starts_with(RUN_LOG_HEADER) => text,
-            _ => format!("{RUN_LOG_HEADER}\n"),
+        let before = match crate::table::Table::read(&path) {
+            Ok(Some(t)) if t.header.join(",") == RUN_LOG_HEADER => t
+                .rows
+                .iter()
+                .map(|(_, r)| r.iter().map(str::to_string).collect())
+                .collect(),
+            _ => Vec::new(),
         };
         InvocationLog {
             path,
@@ -324,19 +329,24 @@ impl InvocationLog {
         }
     }
 
-    /// Writes the earlier rows and this invocation's row as of `s`.
+    /// Writes the earlier rows and this invocation's row as of `s` (the reason quoted).
     pub fn write(&self, s: &RunSummary) -> Result<()> {
-        let row = format!(
-            "{:.9e},{:.9e},{},{:.3},{:.4e},{},\"{}\"\n",
-            self.from_time,
-            s.simulated_time,
-            s.steps,
-            s.wall_seconds,
-            s.particle_steps_per_second,
-            self.threads,
-            s.reason.replace('"', "'"),
+        let row = vec![
+            format!("{:.9e}", self.from_time),
+            format!("{:.9e}", s.simulated_time),
+            s.steps.to_string(),
+            format!("{:.3}", s.wall_seconds),
+            format!("{:.4e}", s.particle_steps_per_second),
+            self.threads.to_string(),
+            s.reason.clone(),
+        ];
+        let header: Vec<&str> = RUN_LOG_HEADER.split(',').collect();
+        let text = crate::table::csv_text(
+            &header,
+            self.before.iter().chain([&row]),
+            crate::table::Quote::Text,
         );
-        write_atomic(&self.path, format!("{}{row}", self.before).as_bytes())
+        write_atomic(&self.path, text.as_bytes())
     }
 }
 

@@ -354,17 +354,10 @@ pub fn umf_curve(run_dir: &Path) -> Result<UmfCurve> {
             run_dir.display()
         );
     }
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    let header: Vec<&str> = lines
-        .next()
-        .context("empty timeseries.csv")?
-        .split(',')
-        .map(str::trim)
-        .collect();
-    let col = |name: &str| {
-        header.iter().position(|h| *h == name).with_context(|| {
+    let table = crate::table::Table::read(&path)?
+        .with_context(|| format!("{} disappeared", path.display()))?;
+    let column = |name: &str| {
+        table.numeric(name)?.with_context(|| {
             format!(
                 "{}: no column `{name}` (the U_mf analysis needs `inlet_velocity`, \
                      `pressure_drop` and `bed_weight_pressure`: a run with the `gas` system and \
@@ -373,28 +366,17 @@ pub fn umf_curve(run_dir: &Path) -> Result<UmfCurve> {
             )
         })
     };
-    let (kv, kp, kw) = (
-        col("inlet_velocity")?,
-        col("pressure_drop")?,
-        col("bed_weight_pressure")?,
+    let (v, dp, w) = (
+        column("inlet_velocity")?,
+        column("pressure_drop")?,
+        column("bed_weight_pressure")?,
     );
-    let mut rows: Vec<(f64, f64, f64)> = Vec::new();
-    for (n, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |k: usize| -> Result<f64> {
-            f.get(k)
-                .and_then(|s| s.trim().parse().ok())
-                .with_context(|| {
-                    format!(
-                        "{}:{}: bad number in column {}",
-                        path.display(),
-                        n + 2,
-                        header[k]
-                    )
-                })
-        };
-        rows.push((num(kv)?, num(kp)?, num(kw)?));
-    }
+    let rows: Vec<(f64, f64, f64)> = v
+        .into_iter()
+        .zip(dp)
+        .zip(w)
+        .map(|((v, dp), w)| (v, dp, w))
+        .collect();
     if rows.len() < 10 {
         bail!(
             "{}: {} samples are too few for a fluidization curve",
@@ -511,18 +493,19 @@ pub fn umf_from_samples(rows: &[(f64, f64, f64)], bins: usize) -> UmfCurve {
 }
 
 fn write_umf_csv(path: &Path, c: &UmfCurve) -> Result<()> {
-    let mut s = String::from("inlet_velocity,pressure_drop,direction,samples\n");
-    for p in &c.points {
-        let _ = writeln!(
-            s,
-            "{:e},{:e},{},{}",
-            p.velocity,
-            p.pressure_drop,
-            if p.direction > 0 { "up" } else { "down" },
-            p.samples
-        );
-    }
-    crate::output::write_atomic(path, s.as_bytes())
+    let text = crate::table::csv_text(
+        &["inlet_velocity", "pressure_drop", "direction", "samples"],
+        c.points.iter().map(|p| {
+            [
+                format!("{:e}", p.velocity),
+                format!("{:e}", p.pressure_drop),
+                (if p.direction > 0 { "up" } else { "down" }).to_string(),
+                p.samples.to_string(),
+            ]
+        }),
+        crate::table::Quote::Needed,
+    );
+    crate::output::write_atomic(path, text.as_bytes())
 }
 
 fn plot_umf(path: &Path, c: &UmfCurve) -> Result<()> {

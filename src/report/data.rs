@@ -4,84 +4,22 @@
 //! Absent files are `None` / empty; a present but malformed file is an error naming the file
 //! and, for a bad cell, its line.
 
+use crate::table::Table;
 use anyhow::{Context, Result, bail};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-/// A comma-separated file: its header and its data rows with their 1-based line numbers.
-pub(super) struct Csv {
-    path: PathBuf,
-    header: Vec<String>,
-    rows: Vec<(usize, Vec<String>)>,
-}
-
-impl Csv {
-    /// Reads `path`; `Ok(None)` if the file does not exist. Blank lines are skipped; a row
-    /// with a different number of fields than the header is an error.
-    pub(super) fn read(path: &Path) -> Result<Option<Csv>> {
-        let text = match std::fs::read_to_string(path) {
-            Ok(text) => text,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
-        };
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, line)| (i + 1, line.trim()))
-            .filter(|(_, line)| !line.is_empty());
-        let Some((_, header)) = lines.next() else {
+/// Reads a CSV file of a run directory; `Ok(None)` if it does not exist. An empty file, or a
+/// row with a different number of fields than the header, is an error.
+pub(super) fn read_csv(path: &Path) -> Result<Option<Table>> {
+    let table = Table::read(path)?;
+    if let Some(t) = &table {
+        if t.header.is_empty() {
             bail!("{}: empty file, expected a header row", path.display());
-        };
-        let header: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
-        let mut rows = Vec::new();
-        for (line_no, line) in lines {
-            let fields: Vec<String> = line.split(',').map(|s| s.trim().to_string()).collect();
-            if fields.len() != header.len() {
-                bail!(
-                    "{}:{line_no}: expected {} fields, found {}",
-                    path.display(),
-                    header.len(),
-                    fields.len()
-                );
-            }
-            rows.push((line_no, fields));
         }
-        Ok(Some(Csv {
-            path: path.to_path_buf(),
-            header,
-            rows,
-        }))
+        t.require_rectangular()?;
     }
-
-    pub(super) fn columns(&self) -> &[String] {
-        &self.header
-    }
-
-    /// The column `name` parsed as numbers; `Ok(None)` if there is no such column.
-    pub(super) fn numeric(&self, name: &str) -> Result<Option<Vec<f64>>> {
-        let Some(col) = self.header.iter().position(|h| h == name) else {
-            return Ok(None);
-        };
-        self.rows
-            .iter()
-            .map(|(line_no, fields)| {
-                fields[col].parse::<f64>().map_err(|_| {
-                    anyhow::anyhow!(
-                        "{}:{line_no}: column `{name}`: `{}` is not a number",
-                        self.path.display(),
-                        fields[col]
-                    )
-                })
-            })
-            .collect::<Result<Vec<f64>>>()
-            .map(Some)
-    }
-
-    /// Like [`Csv::numeric`], but a missing column is an error.
-    fn required(&self, name: &str) -> Result<Vec<f64>> {
-        self.numeric(name)?
-            .with_context(|| format!("{}: missing column `{name}`", self.path.display()))
-    }
+    Ok(table)
 }
 
 /// What `scenario.ron` tells the report: the scenario name, the column, its walls and gas.
@@ -252,11 +190,11 @@ impl TimeSeries {
     /// Reads `timeseries.csv`; `Ok(None)` if absent, an error naming file and line for a
     /// non-numeric cell.
     pub(super) fn read(path: &Path) -> Result<Option<TimeSeries>> {
-        let Some(csv) = Csv::read(path)? else {
+        let Some(csv) = read_csv(path)? else {
             return Ok(None);
         };
         let mut columns = HashMap::new();
-        for name in csv.columns() {
+        for name in &csv.header {
             columns.insert(name.clone(), csv.required(name)?);
         }
         Ok(Some(TimeSeries { columns }))
@@ -319,7 +257,7 @@ pub(super) fn frames(dir: &Path, prefix: &str) -> Result<Vec<Frame>> {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return Ok(Vec::new());
     };
-    let times: HashMap<u64, f64> = match Csv::read(&dir.join("index.csv"))? {
+    let times: HashMap<u64, f64> = match read_csv(&dir.join("index.csv"))? {
         Some(index) => {
             let steps = index.required("step")?;
             let times = index.required("time")?;
@@ -390,7 +328,7 @@ pub(super) struct Particle {
 
 /// Reads a `particles_<STEP>.csv` snapshot; a missing `charge` column means neutral particles.
 pub(super) fn read_particles(path: &Path) -> Result<Vec<Particle>> {
-    let csv = Csv::read(path)?.with_context(|| format!("{} disappeared", path.display()))?;
+    let csv = read_csv(path)?.with_context(|| format!("{} disappeared", path.display()))?;
     let x = csv.required("x")?;
     let y = csv.required("y")?;
     let radius = csv.required("radius")?;
@@ -420,7 +358,7 @@ pub(super) struct ChargeMap {
 /// Reads a `charge_density_<STEP>.csv` map. The cell size is the spacing of the cell centres
 /// along each axis, or the column size divided by the number of cells when there is one cell.
 pub(super) fn read_map(path: &Path, column: Option<(f64, f64)>) -> Result<ChargeMap> {
-    let csv = Csv::read(path)?.with_context(|| format!("{} disappeared", path.display()))?;
+    let csv = read_csv(path)?.with_context(|| format!("{} disappeared", path.display()))?;
     let ix = csv.required("ix")?;
     let iy = csv.required("iy")?;
     let x = csv.required("x_center")?;

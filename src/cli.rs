@@ -27,6 +27,22 @@ struct Cli {
     command: Command,
 }
 
+/// What a command changes in the scenario file it reads, applied in this order: `--disable`,
+/// `--enable`, `--set`.
+#[derive(clap::Args, Default)]
+pub struct Overrides {
+    /// Turn off a system of the scenario (repeatable).
+    #[arg(long = "disable", value_name = "SYSTEM")]
+    pub disable: Vec<String>,
+    /// Turn on a system: an entry listed with `enabled: false` (its period and parameters), else
+    /// a new entry with the default parameters (repeatable).
+    #[arg(long = "enable", value_name = "SYSTEM")]
+    pub enable: Vec<String>,
+    /// Override any scenario value: key.path=value (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a scenario headless and write its run directory.
@@ -38,9 +54,8 @@ enum Command {
         /// Simulated end time [s], overriding the scenario's duration.
         #[arg(long)]
         until: Option<f64>,
-        /// Override any scenario value: key.path=value (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
+        #[command(flatten)]
+        overrides: Overrides,
         /// Worker threads (results are bit-identical for any count).
         #[arg(long)]
         threads: Option<usize>,
@@ -54,8 +69,8 @@ enum Command {
     /// Validate a scenario without running it.
     Check {
         file: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
+        #[command(flatten)]
+        overrides: Overrides,
     },
     /// Continue a stopped or killed run from its checkpoint.
     Resume {
@@ -84,8 +99,8 @@ enum Command {
         warmup: u64,
         #[arg(long, default_value_t = 1)]
         threads: usize,
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
+        #[command(flatten)]
+        overrides: Overrides,
         /// Also print the share of the step's wall time taken by each scenario entry.
         #[arg(long)]
         profile: bool,
@@ -147,16 +162,28 @@ pub fn main_with(registry: Arc<Registry>) -> ExitCode {
     }
 }
 
-/// Loads a scenario, applies `--set` overrides and `--until`, and checks that its particle file
-/// exists (naming the run that writes it when it does not: [`crate::study::require_particle_file`]).
+/// Loads a scenario, applies the overrides (`--disable`, `--enable`, `--set`) and `--until`, and
+/// checks that its particle file exists (naming the run that writes it when it does not:
+/// [`crate::study::require_particle_file`]).
 pub fn load_scenario(
     file: &Path,
-    set: &[String],
+    overrides: &Overrides,
     until: Option<f64>,
     registry: &Arc<Registry>,
 ) -> Result<LoadedScenario> {
     let mut loaded = Scenario::load(file, registry)?;
-    for s in set {
+    for name in &overrides.disable {
+        loaded.disable(name).map_err(anyhow::Error::msg)?;
+    }
+    for name in &overrides.enable {
+        loaded.enable(name, registry).map_err(anyhow::Error::msg)?;
+    }
+    if !(overrides.disable.is_empty() && overrides.enable.is_empty()) {
+        loaded
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--enable/--disable: {}", e.message))?;
+    }
+    for s in &overrides.set {
         loaded
             .scenario
             .set(s, registry)
@@ -204,12 +231,12 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             file,
             out,
             until,
-            set,
+            overrides,
             threads,
             overwrite,
             quiet,
         } => {
-            let mut loaded = load_scenario(&file, &set, until, registry)?;
+            let mut loaded = load_scenario(&file, &overrides, until, registry)?;
             warn(&loaded);
             absolutize_paths(&mut loaded);
             let dir = match out {
@@ -227,8 +254,8 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             let mut sim = Simulation::new(&loaded)?;
             execute(&mut sim, &dir, threads, quiet)
         }
-        Command::Check { file, set } => {
-            let loaded = load_scenario(&file, &set, None, registry)?;
+        Command::Check { file, overrides } => {
+            let loaded = load_scenario(&file, &overrides, None, registry)?;
             warn(&loaded);
             let sim = Simulation::new(&loaded)?;
             let c = sim.clock();
@@ -264,10 +291,10 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             steps,
             warmup,
             threads,
-            set,
+            overrides,
             profile,
         } => {
-            let loaded = load_scenario(&file, &set, None, registry)?;
+            let loaded = load_scenario(&file, &overrides, None, registry)?;
             let mut sim = Simulation::new(&loaded)?;
             if profile {
                 sim.profile_steps();

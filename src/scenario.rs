@@ -38,7 +38,9 @@ pub struct Scenario {
     /// for the dynamics (1 = real stiffness).
     #[serde(default = "one")]
     pub stiffness_factor: f64,
-    /// The systems of a step (sorted stably into the step order).
+    /// The systems of a step (sorted stably into the step order): the entries a file lists
+    /// without `enabled: false`.
+    #[serde(deserialize_with = "enabled_systems")]
     pub systems: Vec<SystemEntry>,
     #[serde(default)]
     pub output: OutputSpec,
@@ -222,8 +224,65 @@ impl SystemEntry {
     }
 }
 
+/// A system entry as a file writes it: `name`, and what it gives of `every`, `params` and
+/// `enabled` (an entry of a file that `extends` another changes only what it gives).
+#[derive(Clone)]
+struct SystemSlot {
+    entry: crate::registry::RegistryEntry,
+    every: Option<u64>,
+    params: Option<Box<dyn DynPlugin>>,
+    enabled: Option<bool>,
+}
+
+impl SystemSlot {
+    /// The entry with the defaults for what the file leaves out (every step, the default
+    /// parameters), and whether it is enabled (by default it is).
+    fn complete(self) -> (SystemEntry, bool) {
+        (
+            SystemEntry {
+                name: self.entry.name.to_string(),
+                every: self.every.unwrap_or(1),
+                params: self.params.unwrap_or_else(self.entry.default),
+            },
+            self.enabled.unwrap_or(true),
+        )
+    }
+}
+
+/// A system entry of a scenario file, enabled or not (`enabled: false`: listed but not run).
+#[derive(Clone, Debug)]
+struct ListedSystem {
+    entry: SystemEntry,
+    enabled: bool,
+}
+
+impl<'de> Deserialize<'de> for ListedSystem {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let (entry, enabled) = SystemSlot::deserialize(d)?.complete();
+        Ok(ListedSystem { entry, enabled })
+    }
+}
+
+/// `Scenario::systems` as a file lists them: the enabled entries (the disabled ones are kept
+/// aside by [`Scenario::parse`] through [`DISABLED`]).
+fn enabled_systems<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<SystemEntry>, D::Error> {
+    let listed = Vec::<ListedSystem>::deserialize(d)?;
+    let mut enabled = Vec::new();
+    for l in listed {
+        if l.enabled {
+            enabled.push(l.entry);
+        } else {
+            DISABLED.with(|x| x.borrow_mut().push((enabled.len(), l.entry)));
+        }
+    }
+    Ok(enabled)
+}
+
 thread_local! {
     static PARSING_REGISTRY: RefCell<Option<Arc<Registry>>> = const { RefCell::new(None) };
+    /// The entries with `enabled: false` of the scenario being parsed, each with the number of
+    /// enabled entries before it (where `--enable` puts it back).
+    static DISABLED: RefCell<Vec<(usize, SystemEntry)>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Runs `f` with `registry` as the registry that [`SystemEntry`] deserialisation uses.
@@ -245,6 +304,8 @@ impl Serialize for SystemEntry {
     }
 }
 
+const SYSTEM_FIELDS: &[&str] = &["name", "every", "params", "enabled"];
+
 struct ParamsSeed(crate::registry::RegistryEntry);
 
 impl<'de> DeserializeSeed<'de> for ParamsSeed {
@@ -257,19 +318,27 @@ impl<'de> DeserializeSeed<'de> for ParamsSeed {
 
 impl<'de> Deserialize<'de> for SystemEntry {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(SystemSlot::deserialize(d)?.complete().0)
+    }
+}
+
+impl<'de> Deserialize<'de> for SystemSlot {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct EntryVisitor;
         impl<'de> Visitor<'de> for EntryVisitor {
-            type Value = SystemEntry;
+            type Value = SystemSlot;
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("a system entry (name: \"...\", every: k, params: (...))")
+                f.write_str(
+                    "a system entry (name: \"...\", every: k, params: (...), enabled: bool)",
+                )
             }
-            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<SystemEntry, A::Error> {
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<SystemSlot, A::Error> {
                 let registry = PARSING_REGISTRY
                     .with(|r| r.borrow().clone())
                     .ok_or_else(|| {
                         de::Error::custom("system entries need a registry to be parsed")
                     })?;
-                let (mut entry, mut every, mut params) = (None, None, None);
+                let (mut entry, mut every, mut params, mut enabled) = (None, None, None, None);
                 while let Some(key) = map.next_key::<String>()? {
                     match key.as_str() {
                         "name" => {
@@ -297,23 +366,22 @@ impl<'de> Deserialize<'de> for SystemEntry {
                             })?;
                             params = Some(map.next_value_seed(ParamsSeed(e))?);
                         }
+                        "enabled" => enabled = Some(map.next_value()?),
                         other => {
-                            return Err(de::Error::unknown_field(
-                                other,
-                                &["name", "every", "params"],
-                            ));
+                            return Err(de::Error::unknown_field(other, SYSTEM_FIELDS));
                         }
                     }
                 }
                 let entry = entry.ok_or_else(|| de::Error::missing_field("name"))?;
-                Ok(SystemEntry {
-                    name: entry.name.to_string(),
-                    every: every.unwrap_or(1),
-                    params: params.unwrap_or_else(entry.default),
+                Ok(SystemSlot {
+                    entry,
+                    every,
+                    params,
+                    enabled,
                 })
             }
         }
-        d.deserialize_struct("System", &["name", "every", "params"], EntryVisitor)
+        d.deserialize_struct("System", SYSTEM_FIELDS, EntryVisitor)
     }
 }
 
@@ -330,62 +398,299 @@ pub struct ScenarioError {
 /// A parsed scenario with the file it came from.
 #[derive(Clone, Debug)]
 pub struct LoadedScenario {
+    /// The resolved scenario (`extends` applied, entries with `enabled: false` left out).
     pub scenario: Scenario,
     /// Directory that relative paths in the scenario are relative to.
     pub base_dir: PathBuf,
     pub file: String,
     pub text: String,
+    /// The files the scenario extends, nearest first (name and text), where errors that the
+    /// file itself does not explain are looked for.
+    pub bases: Vec<(String, String)>,
+    /// The entries listed with `enabled: false`, each with the number of enabled entries
+    /// before it in the list (where [`LoadedScenario::enable`] puts it back).
+    pub disabled: Vec<(usize, SystemEntry)>,
+}
+
+/// A scenario file that `extends` another (`extends: "base.ron"`, a path relative to this
+/// file): every field it gives replaces the base's, except `systems`, whose entries change the
+/// base's entry of the same name (the `every`, `params` and `enabled` they give; a name the base
+/// does not list is appended).
+#[derive(Deserialize)]
+#[serde(rename = "Scenario", deny_unknown_fields)]
+struct ScenarioPatch {
+    extends: PathBuf,
+    #[serde(default, deserialize_with = "given")]
+    version: Option<u32>,
+    #[serde(default, deserialize_with = "given")]
+    name: Option<String>,
+    #[serde(default, deserialize_with = "given")]
+    seed: Option<u64>,
+    #[serde(default, deserialize_with = "given")]
+    dimension: Option<DimensionSpec>,
+    #[serde(default, deserialize_with = "given")]
+    column: Option<ColumnSpec>,
+    #[serde(default, deserialize_with = "given")]
+    materials: Option<Vec<MaterialSpec>>,
+    #[serde(default, deserialize_with = "given")]
+    species: Option<Vec<SpeciesSpec>>,
+    #[serde(default, deserialize_with = "given")]
+    walls: Option<Vec<WallSpec>>,
+    #[serde(default, deserialize_with = "given")]
+    particles: Option<ParticleSource>,
+    #[serde(default, deserialize_with = "given")]
+    time_step: Option<TimeStep>,
+    #[serde(default, deserialize_with = "given")]
+    duration: Option<f64>,
+    #[serde(default, deserialize_with = "given")]
+    stop_when: Option<Vec<StopCondition>>,
+    #[serde(default, deserialize_with = "given")]
+    stiffness_factor: Option<f64>,
+    #[serde(default)]
+    systems: Vec<SystemSlot>,
+    #[serde(default, deserialize_with = "given")]
+    output: Option<OutputSpec>,
+    #[serde(default, deserialize_with = "given")]
+    checks: Option<ChecksSpec>,
+}
+
+/// A file named `*.base.ron` is a base that scenarios extend, not a case of a study.
+pub fn is_base(path: &Path) -> bool {
+    path.file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.ends_with(".base.ron"))
+}
+
+/// A field that a [`ScenarioPatch`] gives.
+fn given<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> Result<Option<T>, D::Error> {
+    T::deserialize(d).map(Some)
+}
+
+/// A scenario file resolved: the scenario, its system entries (all of them, with whether they
+/// are enabled; `scenario.systems` is not used) and the files it extends, nearest first.
+struct Resolved {
+    scenario: Scenario,
+    listed: Vec<ListedSystem>,
+    bases: Vec<(String, String)>,
+}
+
+/// A RON error of `text` located in `file`.
+fn ron_error(text: &str, file: &str, e: ron::error::SpannedError) -> ScenarioError {
+    ScenarioError {
+        file: file.into(),
+        line: e.position.line,
+        col: e.position.col,
+        message: if e.code == ron::Error::Eof || at_end(text, e.position) {
+            format!(
+                "{} (the file ends before the scenario does: truncated?)",
+                e.code
+            )
+        } else {
+            e.code.to_string()
+        },
+    }
+}
+
+/// The text of a scenario file (UTF-8 without a byte-order mark), errors located in it.
+fn read_scenario_text(path: &Path) -> Result<String, ScenarioError> {
+    let file = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| ScenarioError {
+        file: file.clone(),
+        line: 0,
+        col: 0,
+        message: format!("cannot read: {e}"),
+    })?;
+    crate::output::text_of(&bytes).map_err(|e| {
+        let (line, message) = e.split_once(": ").unwrap_or(("0", &e));
+        ScenarioError {
+            file,
+            line: line.parse().unwrap_or(0),
+            col: 1,
+            message: message.to_string(),
+        }
+    })
+}
+
+/// Resolves scenario `text` of `file` in directory `dir`; `chain` holds the files that extend
+/// it (a file that extends itself, directly or not, is an error).
+fn resolve(
+    text: &str,
+    file: &str,
+    dir: &Path,
+    registry: &Arc<Registry>,
+    chain: &mut Vec<PathBuf>,
+) -> Result<Resolved, ScenarioError> {
+    DISABLED.with(|d| d.borrow_mut().clear());
+    let plain = with_registry(registry, || {
+        ron::Options::default().from_str::<Scenario>(text)
+    });
+    let patch = match plain {
+        Ok(mut scenario) => {
+            let disabled = DISABLED.with(|d| d.take());
+            let enabled = std::mem::take(&mut scenario.systems);
+            let mut listed: Vec<ListedSystem> = enabled
+                .into_iter()
+                .map(|entry| ListedSystem {
+                    entry,
+                    enabled: true,
+                })
+                .collect();
+            for (k, (before, entry)) in disabled.into_iter().enumerate() {
+                listed.insert(
+                    before + k,
+                    ListedSystem {
+                        entry,
+                        enabled: false,
+                    },
+                );
+            }
+            return Ok(Resolved {
+                scenario,
+                listed,
+                bases: Vec::new(),
+            });
+        }
+        Err(e) if matches!(&e.code, ron::Error::NoSuchStructField { found, .. } if found == "extends") => {
+            with_registry(registry, || {
+                ron::Options::default().from_str::<ScenarioPatch>(text)
+            })
+            .map_err(|e| ron_error(text, file, e))?
+        }
+        Err(e) => return Err(ron_error(text, file, e)),
+    };
+    let path = dir.join(&patch.extends);
+    let at_extends = |message: String| {
+        let (line, col) = text
+            .lines()
+            .enumerate()
+            .find_map(|(k, l)| l.find("extends").map(|c| (k + 1, c + 1)))
+            .unwrap_or((0, 0));
+        ScenarioError {
+            file: file.into(),
+            line,
+            col,
+            message,
+        }
+    };
+    let canonical = std::fs::canonicalize(&path).unwrap_or_else(|_| path.clone());
+    if chain.contains(&canonical) {
+        return Err(at_extends(format!(
+            "extends {}, which extends this file: a scenario cannot extend itself",
+            path.display()
+        )));
+    }
+    if !path.is_file() {
+        return Err(at_extends(format!(
+            "extends {}, which does not exist (the path is relative to this file)",
+            path.display()
+        )));
+    }
+    let base_text = read_scenario_text(&path)?;
+    let base_file = path.display().to_string();
+    chain.push(canonical);
+    let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let mut base = resolve(&base_text, &base_file, &base_dir, registry, chain)?;
+    chain.pop();
+    // A relative particle file of the base is relative to the base's folder.
+    if let ParticleSource::Csv { path: csv, .. } = &mut base.scenario.particles
+        && csv.is_relative()
+    {
+        *csv = patch.extends.parent().unwrap_or(Path::new("")).join(&*csv);
+    }
+    let s = &mut base.scenario;
+    macro_rules! replace {
+        ($($field:ident),*) => {$(
+            if let Some(v) = patch.$field {
+                s.$field = v;
+            }
+        )*};
+    }
+    replace!(
+        version,
+        name,
+        seed,
+        dimension,
+        column,
+        materials,
+        species,
+        walls,
+        particles,
+        time_step,
+        duration,
+        stop_when,
+        stiffness_factor,
+        output,
+        checks
+    );
+    for slot in patch.systems {
+        match base
+            .listed
+            .iter_mut()
+            .find(|l| l.entry.name == slot.entry.name)
+        {
+            Some(l) => {
+                if let Some(every) = slot.every {
+                    l.entry.every = every;
+                }
+                if let Some(params) = slot.params {
+                    l.entry.params = params;
+                }
+                if let Some(enabled) = slot.enabled {
+                    l.enabled = enabled;
+                }
+            }
+            None => {
+                let (entry, enabled) = slot.complete();
+                base.listed.push(ListedSystem { entry, enabled });
+            }
+        }
+    }
+    base.bases.insert(0, (base_file, base_text));
+    Ok(base)
 }
 
 impl Scenario {
-    /// Reads and validates a scenario file.
+    /// Reads and validates a scenario file (and the files it `extends`).
     pub fn load(path: &Path, registry: &Arc<Registry>) -> Result<LoadedScenario, ScenarioError> {
-        let file = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| ScenarioError {
-            file: file.clone(),
-            line: 0,
-            col: 0,
-            message: format!("cannot read: {e}"),
-        })?;
-        let text = crate::output::text_of(&bytes).map_err(|e| {
-            let (line, message) = e.split_once(": ").unwrap_or(("0", &e));
-            ScenarioError {
-                file: file.clone(),
-                line: line.parse().unwrap_or(0),
-                col: 1,
-                message: message.to_string(),
-            }
-        })?;
+        let text = read_scenario_text(path)?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        Self::parse(&text, &file, base_dir, registry)
+        Self::parse(&text, &path.display().to_string(), base_dir, registry)
     }
 
-    /// Parses and validates scenario text; `file` names it in errors.
+    /// Parses and validates scenario text; `file` names it in errors, relative paths (of
+    /// `extends` and the particle file) are relative to `base_dir`.
     pub fn parse(
         text: &str,
         file: &str,
         base_dir: PathBuf,
         registry: &Arc<Registry>,
     ) -> Result<LoadedScenario, ScenarioError> {
-        let scenario: Scenario = with_registry(registry, || ron::Options::default().from_str(text))
-            .map_err(|e: ron::error::SpannedError| ScenarioError {
-                file: file.into(),
-                line: e.position.line,
-                col: e.position.col,
-                message: if e.code == ron::Error::Eof || at_end(text, e.position) {
-                    format!(
-                        "{} (the file ends before the scenario does: truncated?)",
-                        e.code
-                    )
-                } else {
-                    e.code.to_string()
-                },
-            })?;
+        let own =
+            std::fs::canonicalize(base_dir.join(Path::new(file).file_name().unwrap_or_default()))
+                .ok();
+        let r = resolve(
+            text,
+            file,
+            &base_dir,
+            registry,
+            &mut own.into_iter().collect(),
+        )?;
+        let mut scenario = r.scenario;
+        let mut disabled = Vec::new();
+        for l in r.listed {
+            if l.enabled {
+                scenario.systems.push(l.entry);
+            } else {
+                disabled.push((scenario.systems.len(), l.entry));
+            }
+        }
         let loaded = LoadedScenario {
             scenario,
             base_dir,
             file: file.into(),
             text: text.into(),
+            bases: r.bases,
+            disabled,
         };
         loaded.validate()?;
         Ok(loaded)
@@ -461,21 +766,85 @@ impl Scenario {
 }
 
 impl LoadedScenario {
-    /// Error at the first occurrence of `needle` in the text (line 0 if absent).
+    /// Error at the first occurrence of `needle` in the text, else in the files it extends,
+    /// nearest first (line 0 of the file if absent from all).
     pub fn error_at(&self, needle: &str, message: String) -> ScenarioError {
-        let (line, col) = self
-            .text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim_start().starts_with("//"))
-            .find_map(|(k, l)| l.find(needle).map(|c| (k + 1, c + 1)))
-            .unwrap_or((0, 0));
+        let find = |text: &str| {
+            text.lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim_start().starts_with("//"))
+                .find_map(|(k, l)| l.find(needle).map(|c| (k + 1, c + 1)))
+        };
+        let (file, (line, col)) = std::iter::once((&self.file, &self.text))
+            .chain(self.bases.iter().map(|(f, t)| (f, t)))
+            .find_map(|(f, t)| Some((f, find(t)?)))
+            .unwrap_or((&self.file, (0, 0)));
         ScenarioError {
-            file: self.file.clone(),
+            file: file.clone(),
             line,
             col,
             message,
         }
+    }
+
+    /// Turns system `name` on: the entry listed with `enabled: false` (its period and
+    /// parameters, at its place in the list), else a new entry with the default parameters,
+    /// run every step, at the end of the list.
+    pub fn enable(&mut self, name: &str, registry: &Registry) -> Result<(), String> {
+        let systems = &mut self.scenario.systems;
+        if systems.iter().any(|s| s.name == name) {
+            return Ok(());
+        }
+        match self.disabled.iter().position(|(_, e)| e.name == name) {
+            Some(k) => {
+                let (at, entry) = self.disabled.remove(k);
+                systems.insert(at, entry);
+                for (later, _) in &mut self.disabled {
+                    if *later >= at {
+                        *later += 1;
+                    }
+                }
+            }
+            None => {
+                let entry = registry.get(name).ok_or_else(|| {
+                    format!(
+                        "--enable {name}: unknown system; known systems: {}",
+                        registry.names().join(", ")
+                    )
+                })?;
+                systems.push(SystemEntry {
+                    name: entry.name.to_string(),
+                    every: 1,
+                    params: (entry.default)(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Turns system `name` off (every entry of that name); `--enable` puts it back.
+    pub fn disable(&mut self, name: &str) -> Result<(), String> {
+        let systems = &mut self.scenario.systems;
+        if !systems.iter().any(|s| s.name == name) {
+            return Err(format!(
+                "--disable {name}: the scenario runs no system `{name}` (it runs {})",
+                systems
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        while let Some(at) = systems.iter().position(|s| s.name == name) {
+            let entry = systems.remove(at);
+            for (later, _) in &mut self.disabled {
+                if *later > at {
+                    *later -= 1;
+                }
+            }
+            self.disabled.push((at, entry));
+        }
+        Ok(())
     }
 
     /// Error at the line of field `key` whose value is not finite: the first line holding `key`

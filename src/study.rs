@@ -49,7 +49,7 @@ fn scenarios_in(dir: &Path, registry: &Arc<Registry>) -> Result<Vec<LoadedScenar
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("reading {}", dir.display()))?
         .filter_map(|e| Some(e.ok()?.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "ron"))
+        .filter(|p| p.extension().is_some_and(|x| x == "ron") && !crate::scenario::is_base(p))
         .collect();
     files.sort();
     files

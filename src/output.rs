@@ -278,7 +278,7 @@ pub fn particles_vtk(p: &Particles, time: f64) -> String {
     s
 }
 
-/// Cells of the charge density maps along x and y (SPEC section 7).
+/// Cells of the charge density maps along x and y (docs/physics.md section 7).
 pub const CHARGE_MAP_CELLS: usize = 20;
 
 /// Charge density maps on a 20 x 20 grid over the column: per cell the positive charge, the

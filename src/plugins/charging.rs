@@ -1,5 +1,5 @@
 //! Contact electrification and electrostatics: `condenser_charging`, `coulomb_cutoff`,
-//! `image_force` (SPEC sections 3 and 4; kernels in `triboflow_systems::charging` and
+//! `image_force` (docs/physics.md sections 3 and 4; kernels in `triboflow_systems::charging` and
 //! `triboflow_systems::electrostatics`), their observables, the charge density maps
 //! (`condenser_charging` registers [`crate::output::write_charge_maps`] as a snapshot writer:
 //! `maps/charge_density_<STEP>.csv` beside every particle snapshot), `initial_charge`, and the
@@ -101,7 +101,7 @@ impl SystemPlugin for CondenserCharging {
         ctx.persist::<ChargeLedger>("charge_ledger");
         ctx.add_system(condenser_charging);
         add_charge_observables(ctx, self.breakdown || self.relaxation_time.is_some());
-        // Charge density maps beside every particle snapshot (SPEC section 7).
+        // Charge density maps beside every particle snapshot (docs/physics.md section 7).
         ctx.add_snapshot_writer(crate::output::write_charge_maps);
         Ok(())
     }

@@ -1,4 +1,4 @@
-//! Gas-phase plug-ins: `porosity`, `di_felice_drag`, `gas` (SPEC section 5; the numerics are in
+//! Gas-phase plug-ins: `porosity`, `di_felice_drag`, `gas` (docs/physics.md section 5; the numerics are in
 //! `triboflow_systems::gas`), the gas-field VTK writer and the minimum-fluidization analysis
 //! behind `triboflow umf RUN_DIR`.
 

@@ -1,4 +1,4 @@
-//! `condenser_charging`: contact electrification by the condenser model (SPEC section 3).
+//! `condenser_charging`: contact electrification by the condenser model (docs/physics.md section 3).
 //!
 //! Over a contact between bodies i and j the charge moved from i to j is
 //!
@@ -25,7 +25,7 @@
 //!
 //! Walls: charge moved into a conducting (grounded) wall is booked in
 //! [`ChargeLedger::to_ground`]. **Non-conducting walls exchange no charge** (documented choice):
-//! the condenser model of the SPEC is written for a grounded conductor, and an insulating wall
+//! the condenser model of docs/physics.md is written for a grounded conductor, and an insulating wall
 //! would need its own surface-charge state, which the walls do not carry.
 //!
 //! Optional extensions (off by default):
@@ -585,8 +585,8 @@ mod tests {
         }
     }
 
-    /// The SPEC's two equilibrium charges: q_eq = -eps0 A dphi/(xi z_pw) with R = 50 um.
-    /// Tolerance 1e-3 relative: the SPEC prints three significant digits.
+    /// The two equilibrium charges of docs/physics.md section 3: q_eq = -eps0 A dphi/(xi z_pw) with R = 50 um.
+    /// Tolerance 1e-3 relative: docs/physics.md gives three significant digits.
     #[test]
     fn wall_equilibrium_charges_match_the_spec_values() {
         let m = CondenserCharging::default();

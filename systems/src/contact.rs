@@ -1,4 +1,4 @@
-//! `hertz_mindlin`: soft-sphere contacts between particles and with walls (SPEC section 2).
+//! `hertz_mindlin`: soft-sphere contacts between particles and with walls (docs/physics.md section 2).
 //!
 //! With overlap delta, contact radius a = sqrt(R* delta), 1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j,
 //! 1/G* = (2-nu_i)/G_i + (2-nu_j)/G_j, 1/R* = 1/R_i + 1/R_j (wall: R* = R_i), m* the reduced mass:

@@ -1,4 +1,4 @@
-//! Observables of the particle phase (SPEC section 7). Sums run in fixed chunk order, so every
+//! Observables of the particle phase (docs/physics.md section 7). Sums run in fixed chunk order, so every
 //! value is bit-identical on any thread count.
 
 use crate::parallel::{max_chunks, sum_chunks};

@@ -1,5 +1,5 @@
 //! `coulomb_cutoff` and `image_force`: electrostatic forces between charged particles and with
-//! grounded conducting walls (SPEC section 4).
+//! grounded conducting walls (docs/physics.md section 4).
 //!
 //! - Coulomb, point charges at the centres, direct truncation at r_c:
 //!   F_ij = q_i q_j / (4 pi eps0 r^2) n_ij for r < r_c (force on j, n_ij the unit vector from i to

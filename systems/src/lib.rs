@@ -6,8 +6,8 @@
 //! ([`state::Particles`], [`neighbour::NeighbourList`], ...). Every physical effect is a bevy
 //! system over those arrays, placed in one of the ordered [`StepSet`]s below; the ECS entities
 //! (particles, walls, gas cells, see [`components`]) mirror the arrays and are synchronised at the
-//! diagnostics rate (see DESIGN.md: per-step gather/scatter through queries would cost more than
-//! the whole contact step).
+//! diagnostics rate (per-step gather/scatter through queries would cost more than the whole
+//! contact step).
 //!
 //! One DEM step runs the sets in this order:
 //!

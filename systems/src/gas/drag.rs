@@ -1,4 +1,4 @@
-//! `di_felice_drag`: gas-particle forces of model A (SPEC section 5) and their momentum source.
+//! `di_felice_drag`: gas-particle forces of model A (docs/physics.md section 5) and their momentum source.
 //!
 //! On each particle, with u the interstitial gas velocity and eps, rho_g interpolated to the
 //! particle centre (cloud-in-cell, see `field`):

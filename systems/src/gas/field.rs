@@ -624,7 +624,7 @@ impl GasField {
     }
 
     /// Mean pressure of the first cell row minus that of the last (the literal cell-row reading
-    /// of SPEC section 5, from the instantaneous cell pressures) \[Pa\].
+    /// of docs/physics.md section 5, from the instantaneous cell pressures) \[Pa\].
     pub fn row_pressure_drop(&self) -> f64 {
         self.row_pressure(0) - self.row_pressure(self.grid.n[1] - 1)
     }

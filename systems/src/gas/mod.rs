@@ -1,4 +1,4 @@
-//! The gas phase (SPEC section 5): porosity, Di Felice drag with the pressure-gradient force
+//! The gas phase (docs/physics.md section 5): porosity, Di Felice drag with the pressure-gradient force
 //! (model A) and the isothermal compressible volume-averaged gas, two-way coupled.
 //!
 //! - [`field`]: the staggered grid and the gas state as dense arrays in grid order

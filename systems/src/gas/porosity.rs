@@ -1,11 +1,11 @@
-//! `porosity`: the porosity eps of every gas cell from the particles (SPEC section 1).
+//! `porosity`: the porosity eps of every gas cell from the particles (docs/physics.md section 1).
 //!
 //! Each sphere's volume V_p = (4/3) pi R^3 is spread onto the cell centres around its centre with
 //! cloud-in-cell (tent, area/volume-weighted) weights that sum to 1, weight falling outside the
 //! grid going to the nearest cell: the solid volume given to the cells sums to the particles'
 //! volume exactly (conservative), and eps changes continuously as a particle moves.
 //!
-//! - `Volume` (default, SPEC choice): eps = 1 - sum_p w_pc V_p / (dx dy D), D the cell depth
+//! - `Volume` (default, the choice of docs/physics.md section 1): eps = 1 - sum_p w_pc V_p / (dx dy D), D the cell depth
 //!   (quasi-2D: D = the column depth; 3D: dz).
 //! - `Hoomans` (quasi-2D only): the disc areas pi R^2 are spread instead, eps_2D = 1 - sum w A_p /
 //!   (dx dy), and eps = 1 - 2/sqrt(pi sqrt 3) (1 - eps_2D)^1.5.

@@ -1,4 +1,4 @@
-//! `gas`: isothermal compressible volume-averaged gas (SPEC section 5, "model A") on a staggered
+//! `gas`: isothermal compressible volume-averaged gas (docs/physics.md section 5, "model A") on a staggered
 //! grid, explicit acoustic step with the drag implicit.
 //!
 //! Equations, with m = eps rho_g the gas mass per cell volume and u the interstitial velocity:

@@ -1,4 +1,4 @@
-//! Unit tests of the gas numerics (the physical checks of SPEC section 8 are in tests/gas.rs).
+//! Unit tests of the gas numerics (the physical checks of docs/physics.md section 8 are in tests/gas.rs).
 
 use super::drag::*;
 use super::field::*;

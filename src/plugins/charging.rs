@@ -1,6 +1,7 @@
 //! Contact electrification and electrostatics: `condenser_charging`, `coulomb_cutoff`,
-//! `image_force` (SPEC sections 3 and 4; kernels in `triboflow_systems::charging` and
-//! `triboflow_systems::electrostatics`), their observables, the charge density maps
+//! `image_force`, `coulomb_column` (SPEC sections 3 and 4; kernels in
+//! `triboflow_systems::charging`, `triboflow_systems::electrostatics` and
+//! `triboflow_systems::coulomb_column`; docs/charging.md, docs/electrostatics.md), their observables, the charge density maps
 //! (`condenser_charging` registers [`crate::output::write_charge_maps`] as a snapshot writer:
 //! `maps/charge_density_<STEP>.csv` beside every particle snapshot), `initial_charge`, and the
 //! multi-rate error study of docs/charging.md.
@@ -10,16 +11,19 @@ use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use triboflow_systems::StepSet;
 use triboflow_systems::charging::{self, ChargeLedger, CondenserCharging, condenser_charging};
+use triboflow_systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn, coulomb_column};
 use triboflow_systems::electrostatics::{
     CoulombCutoff, CoulombState, ImageForce, ImageState, coulomb_cutoff, image_force,
 };
-use triboflow_systems::state::{ContactEvents, Particles, SpeciesTable};
+use triboflow_systems::state::{Column, ContactEvents, Particles, SpeciesTable, Walls};
 
-/// Registers `condenser_charging`, `coulomb_cutoff`, `image_force` and `initial_charge`.
+/// Registers `condenser_charging`, `coulomb_cutoff`, `image_force`, `coulomb_column` and
+/// `initial_charge`.
 pub fn register(r: &mut Registry) {
     r.register::<CondenserCharging>()
         .register::<CoulombCutoff>()
         .register::<ImageForce>()
+        .register::<CoulombColumn>()
         .register::<InitialCharge>();
 }
 
@@ -200,6 +204,73 @@ impl SystemPlugin for ImageForce {
         ctx.world.insert_resource(ImageState::new(rc, ctx.every()));
         ctx.persist::<ImageState>("image_state");
         ctx.add_system_each_step(image_force);
+        Ok(())
+    }
+}
+
+impl SystemPlugin for CoulombColumn {
+    const NAME: &'static str = "coulomb_column";
+    const STEP: StepSet = StepSet::Electrostatics;
+    const DOC: &'static str = "Electrostatic force of every charge in the column and of the charge induced on the grounded conducting walls\n\
+        (phi = 0 there), in place of coulomb_cutoff + image_force: P3M split with Gaussian clouds of width sigma = r_s/(sqrt(2) split);\n\
+        long range on a mesh with the conducting walls as Dirichlet faces (sine transforms; quasi-2D exact in z), open sides\n\
+        grounded open_margin column widths beyond the particles; short range F = q_i q_j/(4 pi eps0 r^2) [erfc(a r) +\n\
+        2 a r/sqrt(pi) exp(-a^2 r^2)], a = 1/(sqrt(2) sigma), for pairs and wall images within r_s. Multi-rate (`every: k`).\n\
+        Method and errors: docs/electrostatics.md.";
+    const PARAMS: &'static [ParamDoc] = &[
+        ParamDoc {
+            name: "mesh_spacing",
+            unit: "-/m",
+            doc: "mesh spacing h: Radii(k) = k x the largest particle radius (default Radii(1.0)); Absolute(m)",
+        },
+        ParamDoc {
+            name: "short_range",
+            unit: "-/m",
+            doc: "short-range radius r_s: Radii(k) (default Radii(6.0)) or Absolute(m)",
+        },
+        ParamDoc {
+            name: "split",
+            unit: "-",
+            doc: "xi = r_s/(sqrt(2) sigma) (default 3: neglected short-range force < 4.4e-4 of Coulomb at r_s)",
+        },
+        ParamDoc {
+            name: "assignment",
+            unit: "-",
+            doc: "charge assignment / field interpolation: Cic (2nd order) or Tsc (3rd order, default)",
+        },
+        ParamDoc {
+            name: "open_margin",
+            unit: "column widths",
+            doc: "distance of the grounded face of an open side beyond the outermost particle (default 1.0)",
+        },
+        ParamDoc {
+            name: "skin_fraction",
+            unit: "-",
+            doc: "Verlet skin of the short-range list as a fraction of r_s (default 0.1)",
+        },
+    ];
+    fn validate(&self) -> Result<(), String> {
+        CoulombColumn::validate(self)
+    }
+    fn install(&self, ctx: &mut Install) -> Result<()> {
+        let column = ctx.world.resource::<Column>().clone();
+        let walls = ColumnWalls::new(ctx.world.resource::<Walls>(), column.dimension.is_quasi2d())
+            .map_err(|m| anyhow::anyhow!("coulomb_column: {m}"))?;
+        let state = ColumnState::new(self, walls, max_radius(ctx), column.width, ctx.every());
+        for (name, axis) in [("width", 0), ("height", 1)] {
+            let w = state.walls.axes[axis];
+            if let (Some(lo), Some(hi)) = (w.lo, w.hi)
+                && hi - lo <= 2.0 * state.short_range
+            {
+                bail!("coulomb_column: r_s must be below half the column {name} between conducting walls");
+            }
+        }
+        ctx.world.insert_resource(state);
+        ctx.persist::<ColumnState>("coulomb_column_state");
+        ctx.add_system_each_step(coulomb_column);
+        ctx.add_observable("induced_wall_charge", |w| {
+            w.resource::<ColumnState>().induced_wall_charge()
+        });
         Ok(())
     }
 }

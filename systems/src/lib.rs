@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 pub mod charging;
 pub mod components;
 pub mod contact;
+pub mod coulomb_column;
 pub mod diagnostics;
 pub mod electrostatics;
 pub mod gas;

@@ -6,13 +6,14 @@
 //!
 //! A renumbering moves every piece of per-particle state of the run to the new index, in one
 //! place ([`renumber_world`]): the particle arrays, the contact histories (particle-particle and
-//! particle-wall), the stored multi-rate forces (Coulomb, image, gas; their held copies in
-//! `HeldForces` are cleared, and each source holds its force again) and the entity mirror
-//! (`ParticleIndex`). A plug-in that keeps its own per-particle arrays registers a hook in
-//! [`RenumberHooks`]. Particle ids (`Particles::id`) never change.
+//! particle-wall), the stored multi-rate forces (Coulomb, image, column electrostatics, gas;
+//! their held copies in `HeldForces` are cleared, and each source holds its force again) and the
+//! entity mirror (`ParticleIndex`). A plug-in that keeps its own per-particle arrays registers a
+//! hook in [`RenumberHooks`]. Particle ids (`Particles::id`) never change.
 
 use crate::components::ParticleIndex;
 use crate::contact::WallContactHistory;
+use crate::coulomb_column::ColumnState;
 use crate::electrostatics::{CoulombState, ImageState};
 use crate::gas::drag::GasParticleForces;
 use crate::neighbour::NeighbourList;
@@ -105,6 +106,14 @@ impl Renumber for CoulombState {
     }
 }
 
+impl Renumber for ColumnState {
+    /// The stored force moves; the short-range list is rebuilt on the next update.
+    fn renumber(&mut self, perm: &Permutation) {
+        perm.gather(&mut self.force);
+        self.list.reference_position.clear();
+    }
+}
+
 impl Renumber for ImageState {
     fn renumber(&mut self, perm: &Permutation) {
         perm.gather(&mut self.force);
@@ -149,6 +158,7 @@ pub fn renumber_world(world: &mut World, perm: &Permutation) {
     renumber_resource::<WallContactHistory>(world, perm);
     renumber_resource::<CoulombState>(world, perm);
     renumber_resource::<ImageState>(world, perm);
+    renumber_resource::<ColumnState>(world, perm);
     renumber_resource::<GasParticleForces>(world, perm);
     renumber_resource::<HeldForces>(world, perm);
     for mut index in world.query::<&mut ParticleIndex>().iter_mut(world) {

@@ -262,7 +262,9 @@ impl SystemPlugin for CoulombColumn {
             if let (Some(lo), Some(hi)) = (w.lo, w.hi)
                 && hi - lo <= 2.0 * state.short_range
             {
-                bail!("coulomb_column: r_s must be below half the column {name} between conducting walls");
+                bail!(
+                    "coulomb_column: r_s must be below half the column {name} between conducting walls"
+                );
             }
         }
         ctx.world.insert_resource(state);

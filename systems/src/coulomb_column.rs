@@ -190,12 +190,10 @@ impl ColumnWalls {
     pub fn new(walls: &Walls, planar: bool) -> Result<Self, String> {
         let mut axes = [AxisWalls::default(); 3];
         for w in walls.walls.iter().filter(|w| w.conductive) {
-            let a = (0..3)
-                .find(|&a| w.normal[a].abs() == 1.0)
-                .ok_or(format!(
-                    "conducting wall `{}` is not normal to an axis (normal {:?})",
-                    w.name, w.normal
-                ))?;
+            let a = (0..3).find(|&a| w.normal[a].abs() == 1.0).ok_or(format!(
+                "conducting wall `{}` is not normal to an axis (normal {:?})",
+                w.name, w.normal
+            ))?;
             if planar && a == 2 {
                 return Err(format!("conducting wall `{}` along z in quasi-2D", w.name));
             }
@@ -375,7 +373,13 @@ fn parity(j: i64, n: usize, even: bool) -> Option<(usize, f64)> {
         return fold(j, n);
     }
     let n = n as i64;
-    let k = if j < 0 { -j } else if j > n { 2 * n - j } else { j };
+    let k = if j < 0 {
+        -j
+    } else if j > n {
+        2 * n - j
+    } else {
+        j
+    };
     Some((k as usize, 1.0))
 }
 
@@ -489,7 +493,10 @@ impl ColumnState {
             let (mut inside, mut nearest) = (1.0, (f64::INFINITY, 0usize, false));
             for a in 0..3 {
                 let w = self.walls.axes[a];
-                for (hi, s) in [(false, w.lo.map(|c| x[a] - c)), (true, w.hi.map(|c| c - x[a]))] {
+                for (hi, s) in [
+                    (false, w.lo.map(|c| x[a] - c)),
+                    (true, w.hi.map(|c| c - x[a])),
+                ] {
                     if let Some(s) = s.filter(|&s| s < reach) {
                         inside *= libm::erf(s / (SQRT_2 * self.sigma));
                         if s < nearest.0 {
@@ -615,7 +622,11 @@ impl ColumnState {
                 faces.push(FaceCharge {
                     axis: a,
                     hi: side == 1,
-                    conducting: if side == 0 { w.lo.is_some() } else { w.hi.is_some() },
+                    conducting: if side == 0 {
+                        w.lo.is_some()
+                    } else {
+                        w.hi.is_some()
+                    },
                     charge,
                 });
             }
@@ -853,7 +864,8 @@ impl ColumnState {
                     if near[a] != 0 {
                         reflections(walls, near[a], |r| {
                             let d = xi - r.apply(xi);
-                            window[a - start] += coefficient(r.sign * qi * qi, d.length_squared()) * d;
+                            window[a - start] +=
+                                coefficient(r.sign * qi * qi, d.length_squared()) * d;
                         });
                     }
                 }

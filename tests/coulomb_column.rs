@@ -1,0 +1,392 @@
+//! `coulomb_column` against exact solutions of electrostatics with grounded conducting planes
+//! (method: docs/electrostatics.md). Point charges of 1 pC on spheres of radius R = 50 um;
+//! quasi-2D unless named 3D (charges in the plane z = 0, walls infinite in z). The tolerances
+//! are the measured errors of the defaults (h = R, r_s = 6 R, TSC) with a margin, each stated
+//! and explained at its test; docs/electrostatics.md has the measured values.
+
+use triboflow::systems::DVec3;
+use triboflow::systems::coulomb_column::{Assignment, ColumnState, ColumnWalls, CoulombColumn};
+use triboflow::systems::electrostatics::{COULOMB_CONSTANT, Cutoff, coulomb_pair_force};
+use triboflow::systems::state::{Material, Particles, Species, Wall, Walls};
+
+const R: f64 = 50e-6;
+const Q: f64 = 1e-12;
+
+fn species() -> Species {
+    Species {
+        name: "s".into(),
+        material: Material {
+            name: "m".into(),
+            youngs_modulus: 8.9e9,
+            poisson_ratio: 0.3,
+            density: 1500.0,
+            friction: 0.3,
+            work_function: 5.9,
+        },
+        radius: R,
+    }
+}
+
+fn particles(xq: &[(DVec3, f64)]) -> Particles {
+    let s = species();
+    let mut p = Particles::default();
+    for (k, (x, q)) in xq.iter().enumerate() {
+        p.push(k as u64 + 1, 0, &s, R, *x);
+        p.charge[k] = *q;
+    }
+    p
+}
+
+/// A grounded conducting plane with unit normal `normal` (into the domain) through `point`.
+fn plane(normal: DVec3, point: DVec3) -> Wall {
+    Wall {
+        name: "plane".into(),
+        normal,
+        offset: normal.dot(point),
+        material: species().material,
+        conductive: true,
+    }
+}
+
+/// The state after one update; open faces `margin` [m] beyond the particles.
+fn solve(
+    p: &Particles,
+    planes: &[Wall],
+    planar: bool,
+    params: &CoulombColumn,
+    margin: f64,
+) -> ColumnState {
+    let walls = ColumnWalls::new(
+        &Walls {
+            walls: planes.to_vec(),
+        },
+        planar,
+    )
+    .unwrap();
+    let mut params = params.clone();
+    params.open_margin = 1.0;
+    let mut s = ColumnState::new(&params, walls, R, margin, 1);
+    s.update(p);
+    s
+}
+
+/// Force on a charge q at x from point charges (position, charge) [N].
+fn exact(x: DVec3, q: f64, sources: &[(DVec3, f64)]) -> DVec3 {
+    sources
+        .iter()
+        .map(|(y, qy)| coulomb_pair_force(*qy, q, x - *y))
+        .sum()
+}
+
+fn relative(f: DVec3, e: DVec3) -> f64 {
+    (f - e).length() / e.length()
+}
+
+/// Image series of a charge q at x between grounded planes x = 0 and x = w: -q at
+/// 2 n w - x and +q at 2 n w + x (n != 0), n = -terms..terms; the x component of the force on
+/// the charge (the terms of n and -n decay as 1/n^3; 10^5 pairs leave < 1e-10).
+fn slot_force(x: f64, w: f64, q: f64) -> f64 {
+    let mut f = 0.0;
+    for n in (-100_000i64..=100_000).rev() {
+        let image = 2.0 * n as f64 * w - x;
+        let d = x - image;
+        f -= COULOMB_CONSTANT * q * q * d.signum() / (d * d);
+        if n != 0 {
+            let d = x - (2.0 * n as f64 * w + x);
+            f += COULOMB_CONSTANT * q * q * d.signum() / (d * d);
+        }
+    }
+    f
+}
+
+/// The defaults: h = R, r_s = 6 R, TSC.
+fn defaults() -> CoulombColumn {
+    CoulombColumn::default()
+}
+
+/// The image force q^2 / (4 pi eps0 (2 s)^2) towards one grounded plane, at s = R..10 R from
+/// it (open faces 20 mm away). Tolerance 5e-3: measured at most 1.5e-3 (s = R, where the
+/// image is 2R away, inside the short range; the mesh error of the smooth part dominates).
+#[test]
+fn point_charge_near_one_grounded_plane() {
+    let wall_at = DVec3::new(0.3 * R, 0.0, 0.0);
+    for s in [1.0, 2.0, 5.0, 10.0] {
+        let x = wall_at + DVec3::new(s * R, 0.0, 0.0);
+        let st = solve(
+            &particles(&[(x, Q)]),
+            &[plane(DVec3::X, wall_at)],
+            true,
+            &defaults(),
+            20e-3,
+        );
+        let e = DVec3::new(-COULOMB_CONSTANT * Q * Q / (2.0 * s * R).powi(2), 0.0, 0.0);
+        assert!(
+            relative(st.force[0], e) < 5e-3,
+            "s = {s} R: {:?} vs {e:?}",
+            st.force[0]
+        );
+        // The walls take the reaction.
+        assert_eq!(st.wall_reaction, -st.force[0]);
+    }
+}
+
+/// The same in 3D (a mesh in z too; open faces 2 mm away). Tolerance 5e-3: measured 2.4e-3 at
+/// s = R, 1.2e-3 at 3 R.
+#[test]
+fn point_charge_near_one_grounded_plane_3d() {
+    for s in [1.0, 3.0] {
+        let x = DVec3::new(s * R, 0.0, 0.0);
+        let st = solve(
+            &particles(&[(x, Q)]),
+            &[plane(DVec3::X, DVec3::ZERO)],
+            false,
+            &defaults(),
+            2e-3,
+        );
+        let e = DVec3::new(-COULOMB_CONSTANT * Q * Q / (2.0 * s * R).powi(2), 0.0, 0.0);
+        assert!(
+            relative(st.force[0], e) < 5e-3,
+            "s = {s} R: {:?} vs {e:?}",
+            st.force[0]
+        );
+    }
+}
+
+/// Between two grounded planes 2 mm apart (the image series summed to convergence), from
+/// touching one plane to the middle, open faces 3 widths away. Tolerance 5e-3 of the force
+/// (measured 1.5e-3 at x = R) or 1e-5 of the single-image force at contact (towards the middle
+/// the force vanishes; measured 3e-5 there with faces 1 width away, where exp(-pi) of the field
+/// reaches them).
+#[test]
+fn point_charge_between_two_grounded_plates() {
+    let w = 2e-3;
+    let contact = COULOMB_CONSTANT * Q * Q / (2.0 * R).powi(2);
+    for x0 in [R, 3.0 * R, 0.25 * w, 0.5 * w - 0.3 * R] {
+        let x = DVec3::new(x0, 0.0, 0.0);
+        let planes = [
+            plane(DVec3::X, DVec3::ZERO),
+            plane(-DVec3::X, DVec3::new(w, 0.0, 0.0)),
+        ];
+        let mut params = defaults();
+        params.open_margin = 3.0;
+        let walls = ColumnWalls::new(
+            &Walls {
+                walls: planes.to_vec(),
+            },
+            true,
+        )
+        .unwrap();
+        let mut st = ColumnState::new(&params, walls, R, w, 1);
+        st.update(&particles(&[(x, Q)]));
+        let e = slot_force(x0, w, Q);
+        let err = (st.force[0].x - e).abs();
+        assert!(
+            err < 5e-3 * e.abs() || err < 1e-5 * contact,
+            "x = {x0:e}: {:e} vs {e:e}",
+            st.force[0].x
+        );
+        assert!(st.force[0].y.abs() < 1e-9 * contact);
+    }
+}
+
+/// In the corner of two grounded planes (images -q, -q, +q). Tolerance 1e-2: measured at most
+/// 4.7e-3 (at (1.5 R, 3 R)).
+#[test]
+fn point_charge_in_a_grounded_corner() {
+    for (a, b) in [(1.0, 1.0), (1.5, 3.0), (4.0, 2.0)] {
+        let x = DVec3::new(a * R, b * R, 0.0);
+        let planes = [plane(DVec3::X, DVec3::ZERO), plane(DVec3::Y, DVec3::ZERO)];
+        let st = solve(&particles(&[(x, Q)]), &planes, true, &defaults(), 10e-3);
+        let images = [
+            (DVec3::new(-x.x, x.y, 0.0), -Q),
+            (DVec3::new(x.x, -x.y, 0.0), -Q),
+            (DVec3::new(-x.x, -x.y, 0.0), Q),
+        ];
+        let e = exact(x, Q, &images);
+        assert!(
+            relative(st.force[0], e) < 1e-2,
+            "({a}, {b}) R: {:?} vs {e:?}",
+            st.force[0]
+        );
+    }
+}
+
+/// Two charges (q, -2q) in a wide empty region (no walls; the open faces 10 mm away):
+/// Coulomb's law from contact (2 R) across the short-range radius (6 R) to 12 R. Tolerance
+/// 2e-3 (measured at most 8.7e-4); their forces sum to zero within 1e-4 of a force (measured
+/// 2e-5: the mesh's spectral gradient conserves momentum to its accuracy, not exactly).
+#[test]
+fn two_charges_in_a_wide_empty_region() {
+    for r in [2.0, 3.0, 6.0, 12.0] {
+        let x1 = DVec3::new(0.0, 0.0, 0.0);
+        let x2 = DVec3::new(0.8, 0.6, 0.0) * r * R;
+        let st = solve(
+            &particles(&[(x1, Q), (x2, -2.0 * Q)]),
+            &[],
+            true,
+            &defaults(),
+            10e-3,
+        );
+        let e = coulomb_pair_force(Q, -2.0 * Q, x2 - x1);
+        assert!(
+            relative(st.force[1], e) < 2e-3,
+            "r = {r} R: {:?} vs {e:?}",
+            st.force[1]
+        );
+        assert!(relative(st.force[0], -e) < 2e-3);
+        assert!((st.force[0] + st.force[1]).length() < 1e-4 * e.length());
+    }
+}
+
+/// A random bed of `n` charged particles in the lower `height` of a column `width` wide with
+/// conducting side walls and bottom (the reference study's geometry), quasi-2D.
+fn column_bed(n: usize, width: f64, height: f64, seed: u64) -> (Particles, Vec<Wall>) {
+    let mut state = seed;
+    let mut uniform = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let xq: Vec<(DVec3, f64)> = (0..n)
+        .map(|_| {
+            let x = DVec3::new(
+                R + (width - 2.0 * R) * uniform(),
+                R + (height - R) * uniform(),
+                0.0,
+            );
+            (x, Q * (uniform() - 0.7))
+        })
+        .collect();
+    let walls = vec![
+        plane(DVec3::X, DVec3::ZERO),
+        plane(-DVec3::X, DVec3::new(width, 0.0, 0.0)),
+        plane(DVec3::Y, DVec3::ZERO),
+    ];
+    (particles(&xq), walls)
+}
+
+/// Gauss: the charge induced on the conducting walls is minus the charge of the particles,
+/// but for the flux that leaves by the open top face. Between walls W apart the field of a
+/// charge decays upwards as exp(-pi d / W), so with the top face m W above the bed at most
+/// about exp(-pi m) of the charge reaches it: tolerance 2 exp(-pi m) of the bed's total
+/// |charge| (m = 1, 2: 8.6e-2, 3.7e-3; measured well inside). The induced charge reported by
+/// the state equals the sum of its conducting faces.
+#[test]
+fn induced_wall_charge_is_minus_the_enclosed_charge() {
+    let width = 4e-3;
+    let (p, walls) = column_bed(400, width, 3e-3, 7);
+    let total: f64 = p.charge.iter().sum();
+    let absolute: f64 = p.charge.iter().map(|q| q.abs()).sum();
+    for m in [1.0, 2.0] {
+        let mut params = defaults();
+        params.open_margin = m;
+        let cw = ColumnWalls::new(
+            &Walls {
+                walls: walls.clone(),
+            },
+            true,
+        )
+        .unwrap();
+        let mut st = ColumnState::new(&params, cw, R, width, 1);
+        st.update(&p);
+        let induced = st.induced_wall_charge();
+        let open: f64 = st
+            .face_charge
+            .iter()
+            .filter(|f| !f.conducting)
+            .map(|f| f.charge)
+            .sum();
+        assert!(
+            (induced + total).abs() < 2.0 * (-std::f64::consts::PI * m).exp() * absolute,
+            "m = {m}: induced {induced:e} vs enclosed {total:e}"
+        );
+        // Walls and open face together take all of it (to the mesh's accuracy).
+        assert!(
+            (induced + open + total).abs() < 1e-3 * absolute,
+            "{induced:e} + {open:e} vs {total:e}"
+        );
+    }
+}
+
+/// Momentum: the walls take the reaction of the particles' total electrostatic force
+/// (`wall_reaction` = -sum F_i), and the same bed without walls (open faces 5 widths away, whose
+/// images pull at (bed / distance)^2 ~ 1e-2 of the bed's own field) has no net force beyond
+/// that: 1e-3 of sum |F_i|.
+#[test]
+fn momentum_of_particles_and_walls_balances() {
+    let width = 4e-3;
+    let (p, walls) = column_bed(300, width, 2e-3, 11);
+    let st = solve(&p, &walls, true, &defaults(), width);
+    let total: DVec3 = st.force.iter().copied().sum();
+    assert_eq!(st.wall_reaction, -total);
+    // The bed is attracted by its images: net force towards the walls it is closer to.
+    assert!(total.length() > 0.0);
+    let free = solve(&p, &[], true, &defaults(), 5.0 * width);
+    let total: DVec3 = free.force.iter().copied().sum();
+    let scale: f64 = free.force.iter().map(|f| f.length()).sum();
+    assert!(total.length() < 1e-3 * scale, "{total:?} vs {scale:e}");
+}
+
+/// Error against mesh spacing, a pair near a grounded plane (r_s = 8 R fixed, so the split is
+/// fixed), h = 2 R .. R/2: the error falls at the scheme's order p at least on average
+/// (measured: CIC 2.9, TSC 3.3), and by at least 3x per halving.
+#[test]
+fn error_converges_at_the_scheme_order() {
+    let x1 = DVec3::new(1.3 * R, 0.0, 0.0);
+    let x2 = DVec3::new(4.1 * R, 2.7 * R, 0.0);
+    let p = particles(&[(x1, Q), (x2, Q)]);
+    let planes = [plane(DVec3::X, DVec3::ZERO)];
+    let e = exact(
+        x1,
+        Q,
+        &[(x2, Q), (-x1, -Q), (DVec3::new(-x2.x, x2.y, 0.0), -Q)],
+    );
+    for scheme in [Assignment::Cic, Assignment::Tsc] {
+        let errors: Vec<f64> = [2.0, 1.0, 0.5]
+            .iter()
+            .map(|&h| {
+                let params = CoulombColumn {
+                    mesh_spacing: Cutoff::Radii(h),
+                    short_range: Cutoff::Radii(8.0),
+                    assignment: scheme,
+                    ..Default::default()
+                };
+                relative(solve(&p, &planes, true, &params, 10e-3).force[0], e)
+            })
+            .collect();
+        let order = (errors[0] / errors[2]).log2() / 2.0;
+        assert!(order >= scheme.order() as f64, "{scheme:?}: {errors:?}");
+        assert!(
+            errors[0] > 3.0 * errors[1] && errors[1] > 3.0 * errors[2],
+            "{scheme:?}: {errors:?}"
+        );
+    }
+}
+
+/// Bit-identical on 1 and 2 threads (fixed chunks, line-by-line transforms, reductions in a
+/// fixed order), quasi-2D and 3D.
+#[test]
+fn forces_are_identical_on_one_and_two_threads() {
+    let width = 4e-3;
+    let (p, walls) = column_bed(2000, width, 6e-3, 3);
+    let mut p3 = p.clone();
+    for (k, x) in p3.position.iter_mut().enumerate() {
+        x.z = R + (k % 7) as f64 * 0.1 * R;
+    }
+    let mut walls3 = walls.clone();
+    walls3.push(plane(DVec3::Z, DVec3::ZERO));
+    walls3.push(plane(-DVec3::Z, DVec3::new(0.0, 0.0, 1e-3)));
+    let run = |threads: usize, p: &Particles, walls: &[Wall], planar: bool| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let st = solve(p, walls, planar, &defaults(), width);
+                (st.force, st.face_charge)
+            })
+    };
+    assert_eq!(run(1, &p, &walls, true), run(2, &p, &walls, true));
+    assert_eq!(run(1, &p3, &walls3, false), run(2, &p3, &walls3, false));
+}

@@ -8,6 +8,11 @@
 //!   Hertz-Mindlin contacts, Coulomb with k = 1, integration);
 //! - `contacts_step`: the same step without Coulomb (scenarios/bench/contacts.ron), for the
 //!   Coulomb share of the step;
+//! - `cutoff_image_update`: one recomputation of `coulomb_cutoff` + `image_force` at their
+//!   defaults (r_c = 10 R) on the same charged bed in the conducting column of
+//!   scenarios/bench/chargeable_50.ron;
+//! - `column_update`: one recomputation of `coulomb_column` at its defaults (mesh, short range
+//!   and wall images; docs/electrostatics.md), the same bed and walls;
 //! - `coulomb_divider_floor`: only the correctly rounded square root and division of the pair
 //!   coefficient k_e q_a q_b / (r^2 sqrt(r^2)) of every listed pair, from precomputed r^2, 4 pairs
 //!   per AVX2 instruction (1 thread): the floor of any f64 kernel that computes the coefficient
@@ -22,7 +27,9 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::Path;
 use triboflow::scenario::Scenario;
-use triboflow::systems::electrostatics::{COULOMB_CONSTANT, CoulombState};
+use triboflow::systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn};
+use triboflow::systems::electrostatics::{COULOMB_CONSTANT, CoulombState, ImageState};
+use triboflow::systems::state::{Column, Walls};
 use triboflow::{Registry, Simulation};
 
 fn load(name: &str) -> Option<Simulation> {
@@ -34,9 +41,11 @@ fn load(name: &str) -> Option<Simulation> {
 }
 
 fn electrostatics(c: &mut Criterion) {
-    let (Some(mut coulomb), Some(mut contacts)) =
-        (load("contacts_coulomb.ron"), load("contacts.ron"))
-    else {
+    let (Some(mut coulomb), Some(mut contacts), Some(conducting)) = (
+        load("contacts_coulomb.ron"),
+        load("contacts.ron"),
+        load("chargeable_50.ron"),
+    ) else {
         eprintln!("../shared/bench/bed.csv not found: skipping the electrostatics benchmarks");
         return;
     };
@@ -52,6 +61,30 @@ fn electrostatics(c: &mut Criterion) {
         let mut state = coulomb.world.resource::<CoulombState>().clone();
         group.bench_function(format!("coulomb_update/{threads}_threads"), |b| {
             pool.install(|| b.iter(|| state.update(&particles)))
+        });
+        let walls = conducting.world.resource::<Walls>().clone();
+        let column = *conducting.world.resource::<Column>();
+        let radius = particles.radius.iter().copied().fold(0.0, f64::max);
+        let mut image = ImageState::new(10.0 * radius, 1);
+        let mut cutoff = CoulombState::new(10.0 * radius, 0.5 * radius, 1);
+        group.bench_function(format!("cutoff_image_update/{threads}_threads"), |b| {
+            pool.install(|| {
+                b.iter(|| {
+                    cutoff.update(&particles);
+                    image.update(&particles, &walls)
+                })
+            })
+        });
+        let column_walls = ColumnWalls::new(&walls, column.dimension.is_quasi2d()).unwrap();
+        let mut column_state = ColumnState::new(
+            &CoulombColumn::default(),
+            column_walls,
+            radius,
+            column.width,
+            1,
+        );
+        group.bench_function(format!("column_update/{threads}_threads"), |b| {
+            pool.install(|| b.iter(|| column_state.update(&particles)))
         });
         group.bench_function(format!("contacts_coulomb_step/{threads}_threads"), |b| {
             pool.install(|| b.iter(|| coulomb.step()))

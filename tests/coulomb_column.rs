@@ -4,6 +4,9 @@
 //! are the measured errors of the defaults (h = R, r_s = 6 R, TSC) with a margin, each stated
 //! and explained at its test; docs/electrostatics.md has the measured values.
 
+mod common;
+
+use common::{Case, HEADER, row};
 use triboflow::systems::DVec3;
 use triboflow::systems::coulomb_column::{Assignment, ColumnState, ColumnWalls, CoulombColumn};
 use triboflow::systems::electrostatics::{COULOMB_CONSTANT, Cutoff, coulomb_pair_force};
@@ -389,4 +392,47 @@ fn forces_are_identical_on_one_and_two_threads() {
     };
     assert_eq!(run(1, &p, &walls, true), run(2, &p, &walls, true));
     assert_eq!(run(1, &p3, &walls3, false), run(2, &p3, &walls3, false));
+}
+
+/// Listed in a scenario in place of `coulomb_cutoff` + `image_force`: the system installs from
+/// the scenario's conducting walls, recomputes every `every` steps and holds the force between
+/// (a charge 1.5 R from the left wall starts moving towards it), and the column
+/// `induced_wall_charge` is minus the particles' charge (all of them within a width of the
+/// bottom: 2 exp(-pi) of it may leave by the open top).
+#[test]
+fn runs_in_a_scenario_in_place_of_the_cutoff_and_image_systems() {
+    let dir = common::temp_dir();
+    let mut rows = HEADER.to_string();
+    for (k, x) in [[1.5 * R, 1e-3, 0.0], [2e-3, 5e-4, 0.0], [3e-3, 1.5e-3, 0.0]]
+        .iter()
+        .enumerate()
+    {
+        rows += &row(k as u64 + 1, *x, [0.0; 3]);
+    }
+    let case = Case {
+        walls: r#"[(side: Left, material: "wall", conductive: true), (side: Right, material: "wall", conductive: true), (side: Bottom, material: "wall", conductive: true)]"#,
+        rows: &rows,
+        systems: r#"[
+            (name: "neighbour_grid"),
+            (name: "hertz_mindlin"),
+            (name: "initial_charge", params: (odd_ids: -2e-12, even_ids: 1e-12)),
+            (name: "coulomb_column", every: 5),
+            (name: "integration"),
+        ]"#,
+        ..Default::default()
+    };
+    let mut sim = case.build(dir.path());
+    for _ in 0..20 {
+        sim.step();
+    }
+    let state = sim.world.resource::<ColumnState>();
+    assert_eq!(state.updates, 4);
+    assert!(sim.particles().velocity[0].x < 0.0);
+    let total: f64 = sim.particles().charge.iter().sum();
+    let absolute: f64 = sim.particles().charge.iter().map(|q| q.abs()).sum();
+    let induced = state.induced_wall_charge();
+    assert!(
+        (induced + total).abs() < 2.0 * (-std::f64::consts::PI).exp() * absolute,
+        "{induced:e} vs {total:e}"
+    );
 }

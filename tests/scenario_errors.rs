@@ -55,7 +55,11 @@ fn shipped_scenarios_are_valid() {
     let registry = Registry::builtin();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
     let mut files = vec![];
-    for dir in [root.clone(), root.join("pei2016"), root.join("pei2016/column")] {
+    for dir in [
+        root.clone(),
+        root.join("pei2016"),
+        root.join("pei2016/column"),
+    ] {
         for e in std::fs::read_dir(dir).unwrap() {
             let p = e.unwrap().path();
             if p.extension().is_some_and(|x| x == "ron") {

@@ -443,7 +443,9 @@ pub fn short_range_fraction(r: f64, sigma: f64) -> f64 {
 }
 
 impl ColumnState {
-    /// The state for resolved parameters: spacing h, r_s, split xi, margin \[m\].
+    /// The state of `params` (`Radii` resolved with the largest particle radius \[m\], the open
+    /// margin with the column width \[m\]) for the conducting `walls`, updated every `every`
+    /// steps.
     pub fn new(
         params: &CoulombColumn,
         walls: ColumnWalls,

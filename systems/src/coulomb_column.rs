@@ -74,8 +74,8 @@ pub enum Assignment {
     /// Cloud in cell: linear weights on the 2 nearest nodes per axis, 2nd order.
     Cic,
     /// Triangular-shaped cloud: quadratic weights on the 3 nearest nodes per axis, 3rd order
-    /// (the default: at h = R, r_s = 6 R it has a fifth of CIC's error for 10 % more time,
-    /// docs/electrostatics.md).
+    /// (the default: on the reference study's beds, at the same mesh, a fifth to a sixth of
+    /// CIC's force error for about the same time; docs/electrostatics.md).
     #[default]
     Tsc,
 }

@@ -6,7 +6,7 @@
 //! (`triboflow run scenarios/quickstart.ron`, or the file named by `MULTI_RATE_STATE`), run at
 //! the reference study's real stiffness and time step (dt = 3.4e-8 s) with the charges scaled to
 //! a mean |q| of `MULTI_RATE_QMEAN` (default 5e-13 C, the order of the wall equilibrium charges
-//! of SPEC section 3). `MULTI_RATE_WARMUP` (default 5000) steps, then `MULTI_RATE_STEPS`
+//! of docs/physics.md section 3). `MULTI_RATE_WARMUP` (default 5000) steps, then `MULTI_RATE_STEPS`
 //! (default 20000) steps per run.
 //!
 //! `cargo run --release --example multi_rate_error`

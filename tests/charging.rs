@@ -1,4 +1,4 @@
-//! SPEC section 8 checks of contact electrification and electrostatics, through the public API
+//! docs/physics.md section 8 checks of contact electrification and electrostatics, through the public API
 //! (scenario text -> `Simulation` -> steps): the closed form of repeated wall impacts, the
 //! particle-pair equilibrium, charge conservation, the Coulomb and image formulas, Newton's third
 //! law, determinism, checkpoint continuation, and that charging alone moves nothing.
@@ -106,7 +106,7 @@ fn record_impacts(sim: &mut Simulation, impacts: usize) -> Vec<(f64, Vec<f64>)> 
     panic!("only {} impacts", out.len());
 }
 
-/// SPEC section 3: repeated identical impacts of one particle on a conducting wall follow
+/// docs/physics.md section 3: repeated identical impacts of one particle on a conducting wall follow
 /// q_n = q_eq + (q_0 - q_eq) (1 - k_s S xi z_pw/(eps0 A))^n with q_eq = -eps0 A (phi_p - phi_w)/(xi z_pw):
 /// -6.42e-13 C for 4.1 V and -2.57e-12 C for 5.9 V against the 3.5 V column.
 ///
@@ -117,7 +117,7 @@ fn record_impacts(sim: &mut Simulation, impacts: usize) -> Vec<(f64, Vec<f64>)> 
 /// - the closed form with the first impact's S holds within the spread of S_m between impacts
 ///   (the discrete-time peak of the overlap varies by ~(omega dt)^2; measured here, then used as
 ///   the tolerance: |q_n - closed_n| <= n (max|S_k - S_0|/S_0) (1 - r) |q_0 - q_eq| + round-off);
-/// - the limit is q_eq: the Aitken extrapolation of the last three impacts equals the SPEC's
+/// - the limit is q_eq: the Aitken extrapolation of the last three impacts equals docs/physics.md's
 ///   value to its three printed digits (5e-3 relative), and the computed q_eq within the effect
 ///   of the S spread on the extrapolation (~|q_n - q_eq| spread / (1 - r)).
 #[test]
@@ -144,7 +144,7 @@ fn repeated_wall_impacts_follow_the_closed_form() {
         let q_eq = model.wall_equilibrium_charge(phi, 3.5, R);
         assert!(
             (q_eq / spec_q_eq - 1.0).abs() < 5e-3,
-            "{q_eq} vs SPEC {spec_q_eq}"
+            "{q_eq} vs docs/physics.md {spec_q_eq}"
         );
         let s0 = impacts[0].0;
         let spread = impacts
@@ -178,7 +178,7 @@ fn repeated_wall_impacts_follow_the_closed_form() {
         let aitken = c - (c - b) * (c - b) / ((c - b) - (b - a));
         assert!(
             (aitken / spec_q_eq - 1.0).abs() < 5e-3,
-            "{species}: extrapolated q_eq {aitken} vs SPEC {spec_q_eq}"
+            "{species}: extrapolated q_eq {aitken} vs docs/physics.md {spec_q_eq}"
         );
         // Aitken is exact for a constant ratio; a ratio varying by (1 - r) spread between impacts
         // moves the estimate by about |c - q_eq| spread / (1 - r) (allowed twice that).
@@ -194,7 +194,7 @@ fn repeated_wall_impacts_follow_the_closed_form() {
     }
 }
 
-/// SPEC section 3: a pair of unlike particles pressed together repeatedly goes to dV = 0, i.e.
+/// docs/physics.md section 3: a pair of unlike particles pressed together repeatedly goes to dV = 0, i.e.
 /// phi_i - phi_j = (z_pp/eps0)(q_j/A_j - q_i/A_i): with a neutral start q_low = -q_high =
 /// eps0 A (5.9 - 4.1)/(2 z_pp) = 9.63e-13 C. The two particles bounce between each other and two
 /// insulating walls (which exchange no charge), for both timings. After 400 collisions the
@@ -289,7 +289,7 @@ fn chargeable_bed(n: usize, extra_systems: &str) -> (tempfile::TempDir, Setup) {
 const ELECTRIC: &str =
     r#"(name: "condenser_charging"), (name: "coulomb_cutoff"), (name: "image_force"),"#;
 
-/// SPEC section 3: the sum of all particle charges plus the charge to ground is constant
+/// docs/physics.md section 3: the sum of all particle charges plus the charge to ground is constant
 /// (zero here) to round-off, at every sample of a 256-particle run with charging, Coulomb and
 /// image forces (thousands of particle-particle and wall transfers). Tolerance: each transfer
 /// rounds three numbers of size <= max|q| by half an ulp, so after N transfers the sum may be off
@@ -427,7 +427,7 @@ fn forces_in(column: (f64, f64), rows: &str, systems: &str, walls: &str) -> Part
     p
 }
 
-/// SPEC section 4: two-body Coulomb force q_i q_j/(4 pi eps0 r^2) n_ij (repulsive for like
+/// docs/physics.md section 4: two-body Coulomb force q_i q_j/(4 pi eps0 r^2) n_ij (repulsive for like
 /// charges), exactly opposite on the two bodies; nothing beyond r_c = 10 R. Tolerance 1e-15
 /// relative: the kernel evaluates k_e q_i q_j y^3 d with y = 1/sqrt(r^2) to within 2 ulp, the
 /// formula divides by r^2 and r: a handful of roundings of 1.1e-16.
@@ -479,7 +479,7 @@ fn coulomb_force_equals_the_formula() {
     );
 }
 
-/// SPEC section 4: image force q^2/(4 pi eps0 (2 s)^2) towards each conducting wall within the
+/// docs/physics.md section 4: image force q^2/(4 pi eps0 (2 s)^2) towards each conducting wall within the
 /// cut-off; none from insulating walls. Tolerance 1e-15 relative (k_e rounded once, 4 s^2 vs (2s)^2).
 #[test]
 fn image_force_equals_the_formula() {
@@ -511,7 +511,7 @@ fn image_force_equals_the_formula() {
     }
 }
 
-/// SPEC section 8: Newton's third law exact — the Coulomb forces of a 2000-particle charged bed
+/// docs/physics.md section 8: Newton's third law exact — the Coulomb forces of a 2000-particle charged bed
 /// sum to zero up to the round-off of summing ~40 terms per particle (1e-13 of sum |F_i|), and
 /// they equal the direct O(n^2) sum with the same cut-off (summation order differs: 1e-12 of the
 /// largest force).

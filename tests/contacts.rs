@@ -1,4 +1,4 @@
-//! SPEC section 8 checks of the contact model: Hertz restitution and contact time
+//! docs/physics.md section 8 checks of the contact model: Hertz restitution and contact time
 //! (particle-particle and particle-wall), friction and the 5/7 rolling law, free fall.
 
 mod common;
@@ -16,7 +16,7 @@ fn mass() -> f64 {
 }
 
 /// Hertz contact time t_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) of an elastic impact at relative
-/// speed v (Johnson, Contact Mechanics, eq. 11.24; SPEC rounds the constant to 2.87).
+/// speed v (Johnson, Contact Mechanics, eq. 11.24; docs/physics.md rounds the constant to 2.87).
 fn hertz_contact_time(m_star: f64, r_star: f64, e_star: f64, v: f64) -> f64 {
     2.868 * (m_star * m_star / (r_star * e_star * e_star * v)).powf(0.2)
 }
@@ -76,7 +76,7 @@ fn hertz_particle_pair_is_elastic_with_the_hertz_contact_time() {
     let e_star = E / (2.0 * (1.0 - NU * NU));
     let expected = hertz_contact_time(mass() / 2.0, R / 2.0, e_star, 2.0 * v);
     // Restitution of an elastic Hertz impact is 1; leapfrog conserves energy to O(dt^2) and
-    // dt = t_c/2600 here, so 1e-3 (SPEC) is a loose bound.
+    // dt = t_c/2600 here, so 1e-3 (docs/physics.md) is a loose bound.
     let e = (p.velocity[1].x - p.velocity[0].x) / (2.0 * v);
     assert!((e - 1.0).abs() < 1e-3, "restitution {e}");
     // Contact time is resolved to one step (dt/t_c = 4e-4); 0.5 % covers that and the

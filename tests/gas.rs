@@ -1,4 +1,4 @@
-//! SPEC section 8 checks of the gas phase (`porosity`, `di_felice_drag`, `gas`): the empty column
+//! docs/physics.md section 8 checks of the gas phase (`porosity`, `di_felice_drag`, `gas`): the empty column
 //! (outlet at p0, hydrostatic gas head, uniform flow), a frozen packed bed against the model's own
 //! Di Felice prediction of dp(v_g), a fluidized bed holding up its weight, the momentum exchange
 //! balance, a settling sphere at its Di Felice terminal velocity, gas mass conservation, and

@@ -52,7 +52,7 @@
 //! by line): the forces are bit-identical on any thread count.
 
 use crate::EPSILON_0;
-use crate::electrostatics::{CHUNK, COULOMB_CONSTANT, CoulombList, Cutoff};
+use crate::electrostatics::{CHUNK, COULOMB_CONSTANT, CoulombList, Cutoff, due};
 use crate::parallel::thread_share;
 use crate::state::{Clock, HeldForces, Particles, Walls};
 use bevy_ecs::prelude::*;
@@ -1000,11 +1000,6 @@ const TILE: usize = 16;
 
 /// True on the steps where the force is recomputed (also when its store does not match the
 /// particle count, e.g. on the first step).
-#[inline]
-fn due(step: u64, every: u64, stored: usize, n: usize) -> bool {
-    step.is_multiple_of(every.max(1)) || stored != n
-}
-
 /// System: the column's electrostatic forces, recomputed on every `every`-th step and held
 /// ([`HeldForces`]). Runs every step in [`crate::StepSet::Electrostatics`].
 pub fn coulomb_column(

@@ -1026,7 +1026,7 @@ impl ImageState {
 /// True on the steps where a period-`every` force is recomputed (also when its store does not
 /// match the particle count, e.g. on the first step).
 #[inline]
-fn due(step: u64, every: u64, stored: usize, n: usize) -> bool {
+pub(crate) fn due(step: u64, every: u64, stored: usize, n: usize) -> bool {
     step.is_multiple_of(every.max(1)) || stored != n
 }
 

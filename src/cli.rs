@@ -6,7 +6,8 @@
 
 use crate as triboflow;
 use crate::registry::Registry;
-use crate::run::{RunDir, RunOptions, run, summary_text};
+pub use crate::run::{absolutize_paths, apply_until, resume_simulation};
+use crate::run::{RunDir, RunOptions, run, run_dir_scenario_name, summary_text};
 use crate::scenario::{LoadedScenario, Scenario};
 use crate::simulation::{Simulation, StepProfile};
 use anyhow::{Context, Result, bail};
@@ -198,17 +199,6 @@ pub fn load_scenario(
     }
     crate::study::require_particle_file(&loaded, registry, Path::new("runs"))?;
     Ok(loaded)
-}
-
-/// Sets the end time of `--until`: a finite time > 0 \[s\], else an error naming the flag.
-pub fn apply_until(loaded: &mut LoadedScenario, t: f64) -> Result<()> {
-    if !(t.is_finite() && t > 0.0) {
-        bail!("--until {t}: expected a finite simulated end time > 0 [s]");
-    }
-    loaded.scenario.duration = t;
-    loaded
-        .validate()
-        .map_err(|e| anyhow::anyhow!("--until {t}: {}", e.message))
 }
 
 /// Prints the scenario's warnings ([`LoadedScenario::warnings`]) to stderr.
@@ -455,15 +445,6 @@ pub fn default_run_dir(loaded: &LoadedScenario) -> Result<PathBuf> {
     Ok(PathBuf::from("runs").join(path))
 }
 
-/// The scenario name in a run directory's `scenario.ron` (its first `name: "..."`), if any.
-fn run_dir_scenario_name(dir: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(dir.join("scenario.ron")).ok()?;
-    let rest = &text[text.find("name:")? + 5..];
-    let start = rest.find('"')? + 1;
-    let end = start + rest[start..].find('"')?;
-    Some(rest[start..end].to_string())
-}
-
 /// The files and folders a run writes into its directory (all that `--overwrite` removes).
 pub const RUN_FILES: [&str; 10] = [
     "scenario.ron",
@@ -523,45 +504,6 @@ pub fn prepare_run_dir(dir: &Path, name: &str, overwrite: bool) -> Result<()> {
     }
 }
 
-/// Rebuilds the simulation of a run directory from its checkpoint.
-pub fn resume_simulation(
-    run_dir: &Path,
-    until: Option<f64>,
-    registry: &Arc<Registry>,
-) -> Result<Simulation> {
-    if !run_dir.join("checkpoint.bin").exists() {
-        let start = if run_dir.join("scenario.ron").exists() {
-            format!(
-                "start it with `triboflow run {} --out {}` (--overwrite replaces what is there)",
-                run_dir.join("scenario.ron").display(),
-                run_dir.display()
-            )
-        } else {
-            "start a run with `triboflow run SCENARIO --out DIR`".to_string()
-        };
-        bail!(
-            "{} holds no checkpoint.bin, so there is nothing to resume: {start}",
-            run_dir.display()
-        );
-    }
-    let ckpt = crate::checkpoint::Checkpoint::read(&run_dir.join("checkpoint.bin"))?;
-    let file = run_dir.join("checkpoint.bin").display().to_string();
-    let mut loaded = Scenario::parse(&ckpt.scenario, &file, run_dir.to_path_buf(), registry)?;
-    if let Some(name) = run_dir_scenario_name(run_dir)
-        && name != loaded.scenario.name
-    {
-        bail!(
-            "{file} is a checkpoint of scenario `{}`, but {} is of scenario `{name}`: it does not belong to this run directory",
-            loaded.scenario.name,
-            run_dir.join("scenario.ron").display()
-        );
-    }
-    if let Some(t) = until {
-        apply_until(&mut loaded, t)?;
-    }
-    Simulation::resume(&loaded, &ckpt.state).context("restoring the checkpoint")
-}
-
 fn execute(sim: &mut Simulation, dir: &Path, threads: Option<usize>, quiet: bool) -> Result<()> {
     let dir = RunDir::create(dir)?;
     let mut opts = RunOptions {
@@ -574,13 +516,4 @@ fn execute(sim: &mut Simulation, dir: &Path, threads: Option<usize>, quiet: bool
     let summary = run(sim, &dir, &opts)?;
     say(summary_text(sim, &summary).trim_end())?;
     Ok(())
-}
-
-/// Makes the scenario's file paths absolute, so the resolved scenario of a run directory works
-/// from anywhere.
-pub fn absolutize_paths(loaded: &mut LoadedScenario) {
-    if let crate::scenario::ParticleSource::Csv { path, .. } = &mut loaded.scenario.particles {
-        let resolved = loaded.base_dir.join(&*path);
-        *path = std::fs::canonicalize(&resolved).unwrap_or(resolved);
-    }
 }

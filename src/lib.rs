@@ -6,6 +6,7 @@
 pub mod checkpoint;
 pub mod cli;
 pub mod health;
+pub mod hooks;
 pub mod output;
 pub mod plugins;
 pub mod registry;

@@ -11,7 +11,7 @@
 //! - `final_state.csv`: the particles at the end, readable by `particles: Csv(path: ...)`;
 //! - `checkpoint.bin`: the whole state, for `triboflow resume`.
 
-use crate::simulation::TimeSeries;
+use crate::hooks::TimeSeries;
 use crate::table::{Quote, Table, csv_text};
 use anyhow::{Context, Result, bail};
 use glam::DVec3;

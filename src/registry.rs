@@ -3,7 +3,7 @@
 //! deserialises it straight from the scenario file (so a wrong parameter is reported at its line
 //! and column) and installs it into the world and the step schedule.
 
-use crate::simulation::{MirrorSync, Observable, Observables, Persisted};
+use crate::hooks::{MirrorSync, Observable, Observables, Persisted, Slot, SnapshotWriter, SnapshotWriters};
 use anyhow::Result;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleConfigs};
@@ -12,7 +12,6 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::any::Any;
 use std::fmt::Debug;
-use std::sync::Arc;
 use triboflow_systems::StepSet;
 use triboflow_systems::state::Clock;
 
@@ -38,8 +37,13 @@ pub trait SystemPlugin:
     const DOC: &'static str;
     /// One entry per parameter field.
     const PARAMS: &'static [ParamDoc];
-    /// Systems that must be listed in the same scenario.
+    /// Systems that must be listed in the same scenario (each met by a system of that name or
+    /// by one that [`SystemPlugin::PROVIDES`] it).
     const REQUIRES: &'static [&'static str] = &[];
+    /// Names of other systems this one stands in for in [`SystemPlugin::REQUIRES`] (a second
+    /// integrator provides `integration`: it applies every force of the step, see
+    /// `triboflow_systems::forces`).
+    const PROVIDES: &'static [&'static str] = &[];
     /// May a scenario list the system more than once (each entry installing its own copy)?
     /// A scenario that lists a system twice is refused unless it says so.
     const REPEATABLE: bool = false;
@@ -56,6 +60,7 @@ pub trait DynPlugin: erased_serde::Serialize + Debug + Send + Sync {
     fn name(&self) -> &'static str;
     fn step(&self) -> StepSet;
     fn requires(&self) -> &'static [&'static str];
+    fn provides(&self) -> &'static [&'static str];
     fn repeatable(&self) -> bool;
     fn install(&self, ctx: &mut Install) -> Result<()>;
     fn clone_box(&self) -> Box<dyn DynPlugin>;
@@ -73,6 +78,9 @@ impl<P: SystemPlugin> DynPlugin for P {
     }
     fn requires(&self) -> &'static [&'static str] {
         P::REQUIRES
+    }
+    fn provides(&self) -> &'static [&'static str] {
+        P::PROVIDES
     }
     fn repeatable(&self) -> bool {
         P::REPEATABLE
@@ -105,6 +113,7 @@ pub struct RegistryEntry {
     pub doc: &'static str,
     pub params: &'static [ParamDoc],
     pub requires: &'static [&'static str],
+    pub provides: &'static [&'static str],
     pub parse: ParseFn,
     pub default: fn() -> Box<dyn DynPlugin>,
 }
@@ -116,18 +125,6 @@ pub struct Registry {
 }
 
 impl Registry {
-    /// The systems that ship with triboflow, shared.
-    pub fn builtin() -> Arc<Registry> {
-        Arc::new(Self::with_builtin())
-    }
-
-    /// The systems that ship with triboflow, to extend with [`Registry::register`].
-    pub fn with_builtin() -> Registry {
-        let mut r = Registry::default();
-        crate::plugins::register_builtin(&mut r);
-        r
-    }
-
     /// Registers `P` under `P::NAME` (replacing a system of the same name).
     pub fn register<P: SystemPlugin>(&mut self) -> &mut Self {
         fn parse<P: SystemPlugin>(
@@ -149,6 +146,7 @@ impl Registry {
             doc: P::DOC,
             params: P::PARAMS,
             requires: P::REQUIRES,
+            provides: P::PROVIDES,
             parse: parse::<P>,
             default: default::<P>,
         });
@@ -180,6 +178,9 @@ impl Registry {
             if !e.requires.is_empty() {
                 out += &format!("    requires: {}\n", e.requires.join(", "));
             }
+            if !e.provides.is_empty() {
+                out += &format!("    stands in for: {}\n", e.provides.join(", "));
+            }
             let defaults = serde_json::to_value(&*(e.default)()).unwrap_or_default();
             for p in e.params {
                 let d = defaults
@@ -206,7 +207,7 @@ pub fn every_k_steps(k: u64) -> impl FnMut(Res<Clock>) -> bool + Clone {
 pub struct Install<'a> {
     pub world: &'a mut World,
     pub(crate) schedule: &'a mut Schedule,
-    pub(crate) slot: crate::simulation::Slot,
+    pub(crate) slot: Slot,
     pub(crate) every: u64,
 }
 
@@ -269,9 +270,9 @@ impl Install<'_> {
 
     /// Registers a writer of extra snapshot files (called with the run directory and the step at
     /// every particle snapshot).
-    pub fn add_snapshot_writer(&mut self, f: crate::simulation::SnapshotWriter) {
+    pub fn add_snapshot_writer(&mut self, f: SnapshotWriter) {
         self.world
-            .resource_mut::<crate::simulation::SnapshotWriters>()
+            .resource_mut::<SnapshotWriters>()
             .0
             .push(f);
     }

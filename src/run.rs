@@ -4,11 +4,13 @@
 use crate::checkpoint::Checkpoint;
 use crate::health::{BlowUp, CHECK_EVERY, Health};
 use crate::output::{particles_csv, particles_vtk, timeseries_csv, write_atomic};
-use crate::scenario::StopCondition;
+use crate::registry::Registry;
+use crate::scenario::{LoadedScenario, Scenario, StopCondition};
 use crate::simulation::Simulation;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use triboflow_systems::state::{Particles, SpeciesTable};
 
@@ -406,4 +408,72 @@ pub fn summary_text(sim: &Simulation, s: &RunSummary) -> String {
     }
     out += &format!("  outputs in {}\n", s.dir.display());
     out
+}
+
+/// Sets the end time of `--until`: a finite time > 0 \[s\], else an error naming the flag.
+pub fn apply_until(loaded: &mut LoadedScenario, t: f64) -> Result<()> {
+    if !(t.is_finite() && t > 0.0) {
+        bail!("--until {t}: expected a finite simulated end time > 0 [s]");
+    }
+    loaded.scenario.duration = t;
+    loaded
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--until {t}: {}", e.message))
+}
+
+/// The scenario name in a run directory's `scenario.ron` (its first `name: "..."`), if any.
+pub(crate) fn run_dir_scenario_name(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("scenario.ron")).ok()?;
+    let rest = &text[text.find("name:")? + 5..];
+    let start = rest.find('"')? + 1;
+    let end = start + rest[start..].find('"')?;
+    Some(rest[start..end].to_string())
+}
+
+/// Rebuilds the simulation of a run directory from its checkpoint.
+pub fn resume_simulation(
+    run_dir: &Path,
+    until: Option<f64>,
+    registry: &Arc<Registry>,
+) -> Result<Simulation> {
+    if !run_dir.join("checkpoint.bin").exists() {
+        let start = if run_dir.join("scenario.ron").exists() {
+            format!(
+                "start it with `triboflow run {} --out {}` (--overwrite replaces what is there)",
+                run_dir.join("scenario.ron").display(),
+                run_dir.display()
+            )
+        } else {
+            "start a run with `triboflow run SCENARIO --out DIR`".to_string()
+        };
+        bail!(
+            "{} holds no checkpoint.bin, so there is nothing to resume: {start}",
+            run_dir.display()
+        );
+    }
+    let ckpt = crate::checkpoint::Checkpoint::read(&run_dir.join("checkpoint.bin"))?;
+    let file = run_dir.join("checkpoint.bin").display().to_string();
+    let mut loaded = Scenario::parse(&ckpt.scenario, &file, run_dir.to_path_buf(), registry)?;
+    if let Some(name) = run_dir_scenario_name(run_dir)
+        && name != loaded.scenario.name
+    {
+        bail!(
+            "{file} is a checkpoint of scenario `{}`, but {} is of scenario `{name}`: it does not belong to this run directory",
+            loaded.scenario.name,
+            run_dir.join("scenario.ron").display()
+        );
+    }
+    if let Some(t) = until {
+        apply_until(&mut loaded, t)?;
+    }
+    Simulation::resume(&loaded, &ckpt.state).context("restoring the checkpoint")
+}
+
+/// Makes the scenario's file paths absolute, so the resolved scenario of a run directory works
+/// from anywhere.
+pub fn absolutize_paths(loaded: &mut LoadedScenario) {
+    if let crate::scenario::ParticleSource::Csv { path, .. } = &mut loaded.scenario.particles {
+        let resolved = loaded.base_dir.join(&*path);
+        *path = std::fs::canonicalize(&resolved).unwrap_or(resolved);
+    }
 }

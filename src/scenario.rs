@@ -1139,14 +1139,28 @@ impl LoadedScenario {
             )?;
             for req in sys.params.requires() {
                 check(
-                    s.systems.iter().any(|o| o.name == *req),
+                    s.systems
+                        .iter()
+                        .any(|o| o.name == *req || o.params.provides().contains(req)),
                     &format!("\"{}\"", sys.name),
                     format!(
-                        "system `{}` needs system `{req}` in the same scenario",
+                        "system `{}` needs system `{req}` (or one that stands in for it) in the same scenario",
                         sys.name
                     ),
                 )?;
             }
+            let integrators = s.systems[..=k]
+                .iter()
+                .filter(|o| o.params.step() == triboflow_systems::StepSet::Integration)
+                .count();
+            check(
+                sys.params.step() != triboflow_systems::StepSet::Integration || integrators == 1,
+                &format!("\"{}\"", sys.name),
+                format!(
+                    "system `{}` is a second integrator: a scenario lists one system of the integration phase (each advances every particle)",
+                    sys.name
+                ),
+            )?;
             if let Some(gas) = sys.params::<triboflow_systems::gas::GasParams>() {
                 let (nx, ny, nz) = gas.cells;
                 let cells = (nx as f64) * (ny as f64) * (nz as f64);

@@ -1,31 +1,29 @@
 //! A simulation: the ECS world built from a scenario and its step schedule.
 
 use crate::checkpoint::{Encoding, State};
+pub use crate::hooks::{
+    LoadFn, MirrorSync, Observable, Observables, Persisted, SnapshotWriter, SnapshotWriters, Slot,
+    TimeSeries, sample,
+};
 use crate::registry::Install;
 use crate::scenario::{DimensionSpec, LoadedScenario, ParticleSource, Scenario, Side};
 use anyhow::{Context, Result, bail};
-use bevy_ecs::prelude::{Mut, ResMut, Resource, Schedule, SystemSet, World};
+use bevy_ecs::prelude::{ResMut, Resource, Schedule, World};
 use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleLabel, SingleThreadedExecutor};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
-use serde::de::DeserializeOwned;
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 use triboflow_systems::StepSet;
 use triboflow_systems::components::spawn_entities;
 use triboflow_systems::neighbour::NeighbourList;
+use triboflow_systems::renumber::track;
 use triboflow_systems::state::*;
 
 /// The schedule of one DEM step.
 #[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
 pub struct DemStep;
-
-/// The place of scenario entry k in the step (entries are chained in their sorted order).
-#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct Slot(pub usize);
 
 /// The order of a scenario's entries in the step: by step phase, in file order within a phase.
 fn entry_order(s: &Scenario) -> Vec<usize> {
@@ -68,82 +66,6 @@ impl StepProfile {
             .map(|(name, s)| format!("{name} {:.1}%", 100.0 * s / total.max(f64::MIN_POSITIVE)))
             .collect::<Vec<_>>()
             .join(", ")
-    }
-}
-
-/// A column of timeseries.csv.
-pub struct Observable {
-    pub column: String,
-    kind: ObservableKind,
-}
-
-enum ObservableKind {
-    Value(Box<dyn Fn(&World) -> f64 + Send + Sync>),
-    /// d(column)/dt between consecutive samples.
-    RateOf(String),
-}
-
-impl Observable {
-    pub fn value(
-        column: impl Into<String>,
-        f: impl Fn(&World) -> f64 + Send + Sync + 'static,
-    ) -> Self {
-        Observable {
-            column: column.into(),
-            kind: ObservableKind::Value(Box::new(f)),
-        }
-    }
-    pub fn rate(column: impl Into<String>, of: impl Into<String>) -> Self {
-        Observable {
-            column: column.into(),
-            kind: ObservableKind::RateOf(of.into()),
-        }
-    }
-}
-
-/// The columns of timeseries.csv after `time`, in order.
-#[derive(Resource, Default)]
-pub struct Observables(pub Vec<Observable>);
-
-/// Writes a plug-in's part of a snapshot: `(world, run directory, step)`.
-pub type SnapshotWriter = fn(&World, &std::path::Path, u64) -> Result<()>;
-
-/// The plug-ins' snapshot writers, called at every particle snapshot.
-#[derive(Resource, Default)]
-pub struct SnapshotWriters(pub Vec<SnapshotWriter>);
-
-/// Functions that refresh entity components from the dense state (called at each sample).
-#[derive(Resource, Default)]
-pub struct MirrorSync(pub Vec<fn(&mut World)>);
-
-/// The sampled time series (header and rows), kept in memory so that checkpoints carry it.
-#[derive(Resource, Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct TimeSeries {
-    pub header: Vec<String>,
-    pub rows: Vec<Vec<f64>>,
-}
-
-type SaveFn = fn(&World) -> Result<Vec<u8>>;
-type LoadFn = fn(&mut World, &[u8], Encoding) -> Result<()>;
-
-/// Resources that a checkpoint carries, by name.
-#[derive(Resource, Default)]
-pub struct Persisted(pub BTreeMap<&'static str, (SaveFn, LoadFn)>);
-
-impl Persisted {
-    pub fn add<R: Resource + Serialize + DeserializeOwned>(&mut self, name: &'static str) {
-        fn save<R: Resource + Serialize>(w: &World) -> Result<Vec<u8>> {
-            Encoding::encode(w.resource::<R>())
-        }
-        fn load<R: Resource + DeserializeOwned>(
-            w: &mut World,
-            bytes: &[u8],
-            encoding: Encoding,
-        ) -> Result<()> {
-            w.insert_resource(encoding.decode::<R>(bytes)?);
-            Ok(())
-        }
-        self.0.insert(name, (save::<R>, load::<R>));
     }
 }
 
@@ -314,6 +236,8 @@ impl Simulation {
         world.insert_resource(ContactStats::default());
         world.insert_resource(HeldForces::default());
         world.insert_resource(NeighbourList::default());
+        track::<HeldForces>(&mut world);
+        NeighbourList::track(&mut world);
         world.insert_resource(Observables::default());
         world.insert_resource(MirrorSync::default());
         world.insert_resource(SnapshotWriters::default());
@@ -498,42 +422,6 @@ fn check_restored_particles(p: &Particles, species: usize) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// Samples one row of the time series (the `diagnostics` system, at the end of a step, so the
-/// state is that of t = (step + 1) dt): evaluates every observable and refreshes the entity mirror.
-pub fn sample(world: &mut World) {
-    let syncs = world.resource::<MirrorSync>().0.clone();
-    triboflow_systems::components::sync_particle_components(world);
-    triboflow_systems::components::sync_contact_history(world);
-    for f in syncs {
-        f(world);
-    }
-    let clock = *world.resource::<Clock>();
-    let time = (clock.step + 1) as f64 * clock.dt;
-    world.resource_scope(|world, obs: Mut<Observables>| {
-        let ts = world.resource::<TimeSeries>();
-        let previous = ts.rows.last().cloned();
-        let header = ts.header.clone();
-        let mut row = vec![time];
-        for o in &obs.0 {
-            let v = match &o.kind {
-                ObservableKind::Value(f) => f(world),
-                ObservableKind::RateOf(of) => {
-                    let k = header
-                        .iter()
-                        .position(|c| c == of)
-                        .expect("rate of an earlier column");
-                    match &previous {
-                        Some(prev) if time > prev[0] => (row[k] - prev[k]) / (time - prev[0]),
-                        _ => 0.0,
-                    }
-                }
-            };
-            row.push(v);
-        }
-        world.resource_mut::<TimeSeries>().rows.push(row);
-    });
 }
 
 /// The plane of a column side, normal into the domain.

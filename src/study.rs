@@ -138,7 +138,7 @@ fn run_case(
     }
     let checkpoint = dir.join("checkpoint.bin");
     let mut sim = if checkpoint.exists() {
-        let mut sim = crate::cli::resume_simulation(&dir, opts.until, registry)?;
+        let mut sim = crate::run::resume_simulation(&dir, opts.until, registry)?;
         sim.scenario.duration = loaded.scenario.duration;
         let c = sim.clock();
         if c.step as f64 * c.dt >= loaded.scenario.duration * (1.0 - 1e-9) {
@@ -150,7 +150,7 @@ fn run_case(
         }
         sim
     } else {
-        crate::cli::absolutize_paths(&mut loaded);
+        crate::run::absolutize_paths(&mut loaded);
         Simulation::new(&loaded).with_context(|| format!("case {}", loaded.scenario.name))?
     };
     let opts_run = RunOptions {

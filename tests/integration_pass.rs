@@ -8,7 +8,7 @@ use bevy_ecs::prelude::*;
 use triboflow::Simulation;
 use triboflow::systems::DVec3;
 use triboflow::systems::StepSet;
-use triboflow::systems::contact::complete_contact_forces;
+use triboflow::systems::forces::StepForces;
 use triboflow::systems::neighbour::NeighbourList;
 use triboflow::systems::state::{Column, Particles};
 
@@ -57,7 +57,9 @@ fn bed() -> Simulation {
 /// Adds the pending cross-chunk contact forces right after the contact pass, as the component
 /// mirror does.
 fn complete_now(mut list: ResMut<NeighbourList>, mut p: ResMut<Particles>, column: Res<Column>) {
-    complete_contact_forces(&mut list, &mut p, column.dimension.is_quasi2d());
+    let p = &mut *p;
+    StepForces::take_contacts(Some(&mut list), &p.radius, column.dimension.is_quasi2d())
+        .apply_all(&mut p.force, &mut p.torque);
 }
 
 /// Marks the particles changed after the integration, so that the next rebuild check cannot use

@@ -54,20 +54,20 @@ fn every_bad_scenario_is_reported_at_its_line() {
 fn shipped_scenarios_are_valid() {
     let registry = Registry::builtin();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
-    let mut files = vec![];
-    for dir in [
-        root.clone(),
-        root.join("pei2016"),
-        root.join("pei2016/column"),
-    ] {
+    // Every scenario file under scenarios/, in every folder (bases included: each is a whole
+    // scenario its cases extend).
+    let (mut files, mut dirs) = (vec![], vec![root]);
+    while let Some(dir) = dirs.pop() {
         for e in std::fs::read_dir(dir).unwrap() {
             let p = e.unwrap().path();
-            if p.extension().is_some_and(|x| x == "ron") {
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|x| x == "ron") {
                 files.push(p);
             }
         }
     }
-    assert!(!files.is_empty());
+    assert!(files.len() > 30, "found only {} scenario files", files.len());
     for f in files {
         Scenario::load(&f, &registry).unwrap_or_else(|e| panic!("{e}"));
     }

@@ -16,6 +16,7 @@ use triboflow_systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn,
 use triboflow_systems::electrostatics::{
     CoulombCutoff, CoulombState, ImageForce, ImageState, coulomb_cutoff, image_force,
 };
+use triboflow_systems::renumber::track;
 use triboflow_systems::state::{Column, ContactEvents, Particles, SpeciesTable, Walls};
 
 /// Registers `condenser_charging`, `coulomb_cutoff`, `image_force`, `coulomb_column` and
@@ -182,6 +183,7 @@ impl SystemPlugin for CoulombCutoff {
         ctx.world
             .insert_resource(CoulombState::new(rc, self.skin_fraction * rc, ctx.every()));
         ctx.persist::<CoulombState>("coulomb_state");
+        track::<CoulombState>(ctx.world);
         ctx.add_system_each_step(coulomb_cutoff);
         Ok(())
     }
@@ -204,6 +206,7 @@ impl SystemPlugin for ImageForce {
         let rc = self.cutoff.resolve(max_radius(ctx));
         ctx.world.insert_resource(ImageState::new(rc, ctx.every()));
         ctx.persist::<ImageState>("image_state");
+        track::<ImageState>(ctx.world);
         ctx.add_system_each_step(image_force);
         Ok(())
     }
@@ -270,6 +273,7 @@ impl SystemPlugin for CoulombColumn {
         }
         ctx.world.insert_resource(state);
         ctx.persist::<ColumnState>("coulomb_column_state");
+        track::<ColumnState>(ctx.world);
         ctx.add_system_each_step(coulomb_column);
         ctx.add_observable("induced_wall_charge", |w| {
             w.resource::<ColumnState>().induced_wall_charge()

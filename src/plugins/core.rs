@@ -1,7 +1,7 @@
 //! Core DEM systems: neighbour search, Hertz-Mindlin contacts, gravity, integration, diagnostics.
 
 use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
-use crate::simulation::{Observable, Observables, sample};
+use crate::hooks::{Observable, Observables, sample};
 use anyhow::Result;
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -13,6 +13,7 @@ use triboflow_systems::contact::{
 use triboflow_systems::diagnostics as diag;
 use triboflow_systems::integrate::leapfrog;
 use triboflow_systems::neighbour::{CellOrder, NeighbourList, neighbour_grid};
+use triboflow_systems::renumber::track;
 use triboflow_systems::state::*;
 
 pub fn register(r: &mut Registry) {
@@ -149,7 +150,8 @@ impl SystemPlugin for HertzMindlinParams {
             doc: "eta_t / eta_n (only with a restitution)",
         },
     ];
-    /// The integration pass completes the contact forces (pass 2, see `contact::add_cross_chunk_forces`).
+    /// The integrator completes the contact forces (pass 2 reaches it through the force contract,
+    /// `triboflow_systems::forces`): `integration` or a system that stands in for it.
     const REQUIRES: &'static [&'static str] = &["neighbour_grid", "integration"];
     fn validate(&self) -> Result<(), String> {
         if let Some(e) = self.restitution
@@ -171,6 +173,7 @@ impl SystemPlugin for HertzMindlinParams {
         let n = ctx.world.resource::<Particles>().len() * model.wall_count;
         ctx.world.insert_resource(model);
         ctx.world.insert_resource(WallContactHistory::new(n));
+        track::<WallContactHistory>(ctx.world);
         ctx.world.insert_resource(PairConstants::default());
         ctx.persist::<WallContactHistory>("wall_contact_history");
         ctx.add_system(hertz_mindlin);

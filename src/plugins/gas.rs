@@ -11,6 +11,7 @@ use triboflow_systems::StepSet;
 use triboflow_systems::diagnostics::bed_height;
 use triboflow_systems::gas::solver::{inverse_length, period_from_cfl};
 use triboflow_systems::gas::*;
+use triboflow_systems::renumber::track;
 use triboflow_systems::state::{Clock, Column, Dimension, Gravity, Particles};
 
 pub fn register(r: &mut Registry) {
@@ -92,6 +93,7 @@ impl SystemPlugin for DiFeliceParams {
             total: vec![Default::default(); n],
         });
         ctx.persist::<GasParticleForces>("gas_particle_forces");
+        track::<GasParticleForces>(ctx.world);
         ctx.add_system_each_step(hold_gas_forces);
         Ok(())
     }

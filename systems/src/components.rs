@@ -6,7 +6,7 @@
 //! run between [`sync_particle_components`] and [`apply_component_forces`], which copies their
 //! force and torque back into the arrays.
 
-use crate::contact::complete_contact_forces;
+use crate::forces::StepForces;
 use crate::neighbour::NeighbourList;
 use crate::state::{Column, Particles, Walls};
 use bevy_ecs::prelude::*;
@@ -83,8 +83,10 @@ pub struct WallPlane {
     pub conductive: bool,
 }
 
-/// Spawns one entity per particle and per wall, mirroring the arrays.
+/// Spawns one entity per particle and per wall, mirroring the arrays (the particle entities
+/// follow renumberings: [`renumber_entities`]).
 pub fn spawn_entities(world: &mut World) {
+    crate::renumber::track_with::<ParticleIndex>(world, renumber_entities);
     let n = world.resource::<Particles>().len();
     let walls = world.resource::<Walls>().walls.clone();
     world.spawn_batch((0..n as u32).map(|i| {
@@ -138,7 +140,9 @@ pub fn sync_particle_components(world: &mut World) {
         .is_some_and(|l| l.cross_chunk_pending)
     {
         world.resource_scope(|world, mut list: Mut<NeighbourList>| {
-            complete_contact_forces(&mut list, &mut world.resource_mut::<Particles>(), planar)
+            let p = &mut *world.resource_mut::<Particles>();
+            StepForces::take_contacts(Some(&mut list), &p.radius, planar)
+                .apply_all(&mut p.force, &mut p.torque)
         });
     }
     world.resource_scope(|world, p: Mut<Particles>| {
@@ -186,5 +190,12 @@ pub fn apply_component_forces(
         let i = idx.0 as usize;
         p.force[i] = f.0;
         p.torque[i] = t.0;
+    }
+}
+
+/// Renumbering hook of the entity mirror: each particle entity points at its new index.
+pub fn renumber_entities(world: &mut World, perm: &crate::renumber::Permutation) {
+    for mut index in world.query::<&mut ParticleIndex>().iter_mut(world) {
+        index.0 = perm.old_to_new[index.0 as usize];
     }
 }

@@ -13,7 +13,7 @@
 //! - contact area S = pi a^2 = pi R* delta, whose maximum per collision is kept for charging.
 
 use crate::neighbour::{NeighbourList, PairForce, PairHistory, row_pairs};
-use crate::parallel::{CHUNK, chunk_ranges, split_at_bounds, thread_share};
+use crate::parallel::{chunk_ranges, split_at_bounds, thread_share};
 use crate::state::*;
 use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
@@ -575,8 +575,8 @@ impl ChunkTally {
 /// System: particle-particle and particle-wall contact forces, added to the particle forces and
 /// torques, with contact counters and (when asked for) contact events. A quasi-2D bed runs the
 /// plane kernel, a 3D bed the space kernel. The forces of the pairs that cross a chunk boundary
-/// reach their second particle in the integration pass ([`add_cross_chunk_forces`]), or at once
-/// through [`complete_contact_forces`].
+/// reach their second particle through the force contract ([`crate::forces`]): in the
+/// integrator's loop, or at once for the component mirror.
 #[allow(clippy::too_many_arguments)]
 pub fn hertz_mindlin(
     model: Res<ContactModel>,
@@ -982,8 +982,8 @@ fn contact_forces<V: ContactSpace>(
         )
         .collect();
 
-    // Pass 2, the forces of the pairs whose second member is in a later chunk, is done by the
-    // integration pass chunk by chunk (`add_cross_chunk_forces`), saving a parallel loop.
+    // Pass 2, the forces of the pairs whose second member is in a later chunk, reaches the
+    // integrator through the force contract (`forces::StepForces`), saving a parallel loop.
     list.cross_chunk_pending = true;
 
     stats.particle_contacts = 0;
@@ -1001,10 +1001,10 @@ fn contact_forces<V: ContactSpace>(
 /// Pass 2 of [`hertz_mindlin`] for the particles `start..start + force.len()` (one chunk of the
 /// parallel loops): adds to each particle j the forces of the pairs from earlier chunks in which
 /// it is the second member (stored by pass 1 in [`NeighbourList::pair_force`]), -F and
-/// R_j n x F, in list order (the same order on any thread count). The integration pass calls it
-/// on the chunk it is about to advance, so that this pass needs no parallel loop of its own;
-/// does nothing unless a contact pass left such forces pending.
-pub fn add_cross_chunk_forces(
+/// R_j n x F, in list order (the same order on any thread count). It is the contact part of
+/// [`StepForces::apply`](crate::forces::StepForces::apply), which an integrator calls on the
+/// chunk it is about to advance, so that this pass needs no parallel loop of its own.
+pub(crate) fn add_pending_reactions(
     list: &NeighbourList,
     radius: &[f64],
     planar: bool,
@@ -1012,9 +1012,6 @@ pub fn add_cross_chunk_forces(
     force: &mut [DVec3],
     torque: &mut [DVec3],
 ) {
-    if !list.cross_chunk_pending {
-        return;
-    }
     if planar {
         cross_chunk_forces::<DVec2>(list, radius, start, force, torque);
     } else {
@@ -1022,7 +1019,7 @@ pub fn add_cross_chunk_forces(
     }
 }
 
-/// [`add_cross_chunk_forces`] in the space `V`.
+/// [`add_pending_reactions`] in the space `V`.
 fn cross_chunk_forces<V: ContactSpace>(
     list: &NeighbourList,
     radius: &[f64],
@@ -1046,21 +1043,3 @@ fn cross_chunk_forces<V: ContactSpace>(
     }
 }
 
-/// Completes the contact forces of the step at once (the pending pass 2 over all chunks), for
-/// code that reads the forces before the integration pass (the ECS component mirror).
-pub fn complete_contact_forces(list: &mut NeighbourList, p: &mut Particles, planar: bool) {
-    if !list.cross_chunk_pending {
-        return;
-    }
-    let share = thread_share(p.len().div_ceil(CHUNK));
-    let (force, torque) = (&mut p.force, &mut p.torque);
-    force
-        .par_chunks_mut(CHUNK)
-        .zip(torque.par_chunks_mut(CHUNK))
-        .enumerate()
-        .with_min_len(share)
-        .for_each(|(c, (force, torque))| {
-            add_cross_chunk_forces(list, &p.radius, planar, c * CHUNK, force, torque)
-        });
-    list.cross_chunk_pending = false;
-}

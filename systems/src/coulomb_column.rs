@@ -51,6 +51,7 @@
 //! pair forces in the fixed chunks of the [`CoulombList`] reduced in chunk order, transforms line
 //! by line): the forces are bit-identical on any thread count.
 
+use crate::renumber::{Permutation, Renumber};
 use crate::EPSILON_0;
 use crate::electrostatics::{CHUNK, COULOMB_CONSTANT, CoulombList, Cutoff, due};
 use crate::parallel::thread_share;
@@ -1014,4 +1015,12 @@ pub fn coulomb_column(
         state.update(p);
     }
     held.refresh("coulomb_column", updated, &state.force);
+}
+
+impl Renumber for ColumnState {
+    /// The stored force moves; the short-range list is rebuilt on the next update.
+    fn renumber(&mut self, perm: &Permutation) {
+        perm.gather(&mut self.force);
+        self.list.reference_position.clear();
+    }
 }

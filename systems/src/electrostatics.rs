@@ -58,7 +58,7 @@
 
 use crate::EPSILON_0;
 use crate::parallel::{split_at_bounds, thread_share};
-use crate::renumber::Permutation;
+use crate::renumber::{Permutation, Renumber};
 use crate::state::{Clock, HeldForces, Particles, Walls};
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -1417,5 +1417,19 @@ mod tests {
         for (f, e) in state.force.iter().zip(expected) {
             assert!((*f - e).length() <= 1e-15 * e.length(), "{f:?} vs {e:?}");
         }
+    }
+}
+
+impl Renumber for CoulombState {
+    /// The stored force moves; the list is rebuilt on the next update.
+    fn renumber(&mut self, perm: &Permutation) {
+        perm.gather(&mut self.force);
+        self.list.reference_position.clear();
+    }
+}
+
+impl Renumber for ImageState {
+    fn renumber(&mut self, perm: &Permutation) {
+        perm.gather(&mut self.force);
     }
 }

@@ -6,16 +6,14 @@
 //! with the quasi-2D constraint (v_z = 0, only omega_z) and the force/torque reset for the next
 //! step. Gravity is the body acceleration g of the `gravity` system (no per-step pass of its own).
 //!
-//! The pass also does, chunk by chunk, the per-particle work of three other steps, so that a
-//! step needs no loop of its own for them (on 2 threads each parallel loop cost about 2.5 us, as
-//! much as its work, and each serial one left a thread idle): before advancing a chunk it adds
-//! the contact forces still pending for its particles (pass 2 of `hertz_mindlin`,
-//! [`add_cross_chunk_forces`]) and the held multi-rate forces ([`HeldForces`]: Coulomb, image,
-//! gas), and while advancing it, it finds their largest displacement since the last
-//! neighbour-list build on the new positions, which the next step's `neighbour_grid` uses for its
-//! rebuild check ([`NeighbourList::moved`]).
+//! The pass gets the step's complete forces through the force contract ([`StepForces`]: contact
+//! pass 2 and the held multi-rate forces, added chunk by chunk inside its parallel loop), and
+//! while advancing a chunk it finds the largest displacement since the last neighbour-list build
+//! on the new positions, which the next step's `neighbour_grid` uses for its rebuild check
+//! ([`NeighbourList::moved`]) instead of a pass of its own (on 2 threads a parallel loop costs
+//! about 2.5 us, as much as its work).
 
-use crate::contact::add_cross_chunk_forces;
+use crate::forces::StepForces;
 use crate::neighbour::{NeighbourList, further};
 use crate::parallel::{CHUNK, thread_share};
 use crate::state::{Clock, Column, Gravity, HeldForces, Particles};
@@ -23,9 +21,8 @@ use bevy_ecs::prelude::*;
 use bevy_ecs::system::SystemChangeTick;
 use glam::DVec3;
 use rayon::prelude::*;
-use std::iter::repeat;
 
-/// System: completes the contact forces, adds the held forces, advances velocities and
+/// System: adds the pending forces of the step ([`StepForces`]), advances velocities and
 /// positions by one step, resets forces and torques, and records the largest displacement since
 /// the last list build.
 pub fn leapfrog(
@@ -42,10 +39,10 @@ pub fn leapfrog(
     let planar = column.dimension.is_quasi2d();
     let p = &mut *particles;
     let n = p.len();
-    let list_ref = list.as_deref();
-    let built = list_ref.filter(|l| l.reference_position.len() == n);
-    let radius = &p.radius;
-    let held = held.as_deref_mut().and_then(|h| h.total(n));
+    let forces = StepForces::take(list.as_deref_mut(), held.as_deref_mut(), &p.radius, planar);
+    let built = forces
+        .neighbour_list()
+        .filter(|l| l.reference_position.len() == n);
     let kick = Kick { dt, g, planar };
     let largest = p
         .position
@@ -60,9 +57,7 @@ pub fn leapfrog(
         .with_min_len(thread_share(n.div_ceil(CHUNK)))
         .map(|(c, ((((((x, v), w), f), t), inv_m), inv_i))| {
             let start = c * CHUNK;
-            if let Some(l) = list_ref {
-                add_cross_chunk_forces(l, radius, planar, start, f, t);
-            }
+            forces.apply(start, f, t);
             let chunk = Chunk {
                 x,
                 v,
@@ -72,25 +67,17 @@ pub fn leapfrog(
                 inv_m,
                 inv_i,
             };
-            // Adding -0 leaves every force bit as it is (x + -0 = x, also for x = -0); without a
-            // built list the displacement is measured from the origin and not used.
-            let (none_held, origin) = (repeat(DVec3::splat(-0.0)), repeat(DVec3::ZERO));
-            let reference = built.map(|l| l.reference_position[start..].iter().copied());
-            match (held.map(|h| h[start..].iter().copied()), reference) {
-                (Some(h), Some(r)) => kick.advance(chunk, h, r),
-                (Some(h), None) => kick.advance(chunk, h, origin),
-                (None, Some(r)) => kick.advance(chunk, none_held, r),
-                (None, None) => kick.advance(chunk, none_held, origin),
+            // Without a built list the displacement is measured from the origin and not used.
+            match built {
+                Some(l) => kick.advance(chunk, l.reference_position[start..].iter().copied()),
+                None => kick.advance(chunk, std::iter::repeat(DVec3::ZERO)),
             }
         })
         .reduce(|| 0.0, f64::max);
     let measured = built.is_some();
-    if let Some(l) = list.as_deref_mut() {
-        l.cross_chunk_pending = false;
-        if measured {
-            // The tick this run leaves on the particles (it changed them above).
-            l.moved = Some((largest, ticks.this_run()));
-        }
+    if measured && let Some(l) = list.as_deref_mut() {
+        // The tick this run leaves on the particles (it changed them above).
+        l.moved = Some((largest, ticks.this_run()));
     }
 }
 
@@ -114,28 +101,23 @@ struct Kick {
 }
 
 impl Kick {
-    /// Advances the particles of `c` (see the module docs) under their forces plus `held` (one
-    /// held force per particle, in order), and resets their forces and torques. Returns the
+    /// Advances the particles of `c` (see the module docs) under their complete forces, and
+    /// resets their forces and torques. Returns the
     /// largest |x_new - x_ref|^2 \[m^2\] over the chunk, x_ref from `reference` (one per particle:
     /// the positions of the last list build; the caller passes the origin when there is no list
     /// and drops the value), taken here on the new position while it is in a register rather
     /// than in a second loop over the chunk (docs/PERFORMANCE.md gives the measured saving).
     #[inline(always)]
-    fn advance(
-        &self,
-        c: Chunk,
-        held: impl Iterator<Item = DVec3>,
-        reference: impl Iterator<Item = DVec3>,
-    ) -> f64 {
+    fn advance(&self, c: Chunk, reference: impl Iterator<Item = DVec3>) -> f64 {
         let Kick { dt, g, planar } = *self;
         let masses = c.inv_m.iter().zip(c.inv_i);
         let state = c.x.iter_mut().zip(c.v).zip(c.w);
         let mut largest: f64 = 0.0;
-        for ((((x, v), w), ((f, t), ((inv_m, inv_i), held))), x_ref) in state
-            .zip(c.f.iter_mut().zip(c.t).zip(masses.zip(held)))
+        for ((((x, v), w), ((f, t), (inv_m, inv_i))), x_ref) in state
+            .zip(c.f.iter_mut().zip(c.t).zip(masses))
             .zip(reference)
         {
-            let mut vk = *v + dt * ((*f + held) * *inv_m + g);
+            let mut vk = *v + dt * (*f * *inv_m + g);
             let mut wk = *w + (dt * inv_i) * *t;
             if planar {
                 vk.z = 0.0;

@@ -18,7 +18,8 @@
 //! 5. [`StepSet::DragCoupling`]   - gas-particle forces and momentum sources
 //! 6. [`StepSet::GasUpdate`]      - the volume-averaged gas
 //! 7. [`StepSet::BodyForces`]     - user force systems, external fields
-//! 8. [`StepSet::Integration`]    - leapfrog (velocity Verlet) update, constraint, force reset
+//! 8. [`StepSet::Integration`]    - leapfrog (velocity Verlet) update, constraint, force reset;
+//!    the integrator gets every force of the step through one contract, [`forces::StepForces`]
 //! 9. [`StepSet::Diagnostics`]    - observables, component synchronisation
 
 use bevy_ecs::schedule::SystemSet;
@@ -30,6 +31,7 @@ pub mod contact;
 pub mod coulomb_column;
 pub mod diagnostics;
 pub mod electrostatics;
+pub mod forces;
 pub mod gas;
 pub mod integrate;
 pub mod neighbour;

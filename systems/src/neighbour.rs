@@ -67,7 +67,7 @@ pub struct NeighbourList {
     /// Number of builds so far.
     pub builds: u64,
     /// Set by the contact pass, cleared by the integration pass: `pair_force` holds forces of
-    /// the step not yet added to their second particle (`contact::add_cross_chunk_forces`).
+    /// the step not yet added to their second particle (taken by `forces::StepForces`).
     #[serde(skip)]
     pub cross_chunk_pending: bool,
     /// The largest |x - x_ref|^2 \[m^2\] since the last build, found by the integration pass as
@@ -230,6 +230,17 @@ impl NeighbourList {
         self.row_start = row_start;
         self.partner = partner;
         self.history = history;
+    }
+
+    /// Registers the list of `world` to follow every renumbering ([`NeighbourList::renumber`]).
+    pub fn track(world: &mut World) {
+        crate::renumber::track_with::<NeighbourList>(world, |world, perm| {
+            if world.contains_resource::<NeighbourList>() {
+                world.resource_scope(|world, mut list: Mut<NeighbourList>| {
+                    list.renumber(perm, world.resource::<Particles>())
+                });
+            }
+        });
     }
 
     /// Carries the list over to the particle numbering `perm` (applied to `p` already): every

@@ -4,20 +4,18 @@
 //! cells. The neighbour system renumbers in cell order at list builds when asked
 //! (`neighbour_grid` parameter `sort_every`, as LAMMPS's `atom_modify sort`).
 //!
-//! A renumbering moves every piece of per-particle state of the run to the new index, in one
-//! place ([`renumber_world`]): the particle arrays, the contact histories (particle-particle and
-//! particle-wall), the stored multi-rate forces (Coulomb, image, column electrostatics, gas;
-//! their held copies in `HeldForces` are cleared, and each source holds its force again) and the
-//! entity mirror (`ParticleIndex`). A plug-in that keeps its own per-particle arrays registers a
-//! hook in [`RenumberHooks`]. Particle ids (`Particles::id`) never change.
+//! A renumbering moves every piece of per-particle state of the run to the new index
+//! ([`renumber_world`]): first the particle arrays, then every state registered in
+//! [`RenumberHooks`], in the order registered. Each module that keeps per-particle state says how
+//! it follows (an `impl Renumber` next to the type) and the code that creates the state registers
+//! it ([`track`], or a hook function of its own): the neighbour list with its contact histories,
+//! the particle-wall histories, the stored multi-rate forces (Coulomb, image, column
+//! electrostatics, gas; their held copies in `HeldForces` are cleared, and each source holds its
+//! force again), the entity mirror (`ParticleIndex`), and the arrays of plug-ins. This module
+//! knows none of them. Particle ids (`Particles::id`) never change.
 
-use crate::components::ParticleIndex;
-use crate::contact::WallContactHistory;
-use crate::coulomb_column::ColumnState;
-use crate::electrostatics::{CoulombState, ImageState};
-use crate::gas::drag::GasParticleForces;
-use crate::neighbour::NeighbourList;
 use crate::state::{HeldForces, Particles};
+use std::any::TypeId;
 use bevy_ecs::component::Mutable;
 use bevy_ecs::prelude::*;
 
@@ -98,28 +96,6 @@ impl Renumber for Particles {
     }
 }
 
-impl Renumber for CoulombState {
-    /// The stored force moves; the list is rebuilt on the next update.
-    fn renumber(&mut self, perm: &Permutation) {
-        perm.gather(&mut self.force);
-        self.list.reference_position.clear();
-    }
-}
-
-impl Renumber for ColumnState {
-    /// The stored force moves; the short-range list is rebuilt on the next update.
-    fn renumber(&mut self, perm: &Permutation) {
-        perm.gather(&mut self.force);
-        self.list.reference_position.clear();
-    }
-}
-
-impl Renumber for ImageState {
-    fn renumber(&mut self, perm: &Permutation) {
-        perm.gather(&mut self.force);
-    }
-}
-
 impl Renumber for HeldForces {
     /// Cleared: each source holds its own (renumbered) force again on its next step.
     fn renumber(&mut self, _perm: &Permutation) {
@@ -127,19 +103,23 @@ impl Renumber for HeldForces {
     }
 }
 
-impl Renumber for GasParticleForces {
-    fn renumber(&mut self, perm: &Permutation) {
-        perm.gather(&mut self.beta);
-        perm.gather(&mut self.drag);
-        perm.gather(&mut self.pressure);
-        perm.gather(&mut self.total);
+/// What follows a renumbering besides the particle arrays: one function per piece of state, run
+/// by [`renumber_world`] in the order registered (plug-ins push their own; the second field lists
+/// the resources registered by [`track`], so that each is registered once).
+#[derive(Resource, Default)]
+pub struct RenumberHooks(pub Vec<fn(&mut World, &Permutation)>, Vec<TypeId>);
+
+impl RenumberHooks {
+    /// Registers `hook`, run at every renumbering of the world.
+    pub fn add(world: &mut World, hook: fn(&mut World, &Permutation)) {
+        world
+            .get_resource_or_insert_with(RenumberHooks::default)
+            .0
+            .push(hook);
     }
 }
 
-/// Hooks of plug-ins that keep per-particle arrays of their own, run by [`renumber_world`].
-#[derive(Resource, Default)]
-pub struct RenumberHooks(pub Vec<fn(&mut World, &Permutation)>);
-
+/// Renumbers resource `R` of the world, if there is one.
 fn renumber_resource<R: Resource + Component<Mutability = Mutable> + Renumber>(
     world: &mut World,
     perm: &Permutation,
@@ -149,21 +129,24 @@ fn renumber_resource<R: Resource + Component<Mutability = Mutable> + Renumber>(
     }
 }
 
+/// Registers resource `R` (per-particle state) to follow every renumbering of the world (once,
+/// however often called).
+pub fn track<R: Resource + Component<Mutability = Mutable> + Renumber>(world: &mut World) {
+    track_with::<R>(world, renumber_resource::<R>);
+}
+
+/// Registers `hook`, which renumbers the state of type `T`, once for `T` however often called.
+pub fn track_with<T: 'static>(world: &mut World, hook: fn(&mut World, &Permutation)) {
+    let mut hooks = world.get_resource_or_insert_with(RenumberHooks::default);
+    if !hooks.1.contains(&TypeId::of::<T>()) {
+        hooks.1.push(TypeId::of::<T>());
+        hooks.0.push(hook);
+    }
+}
+
 /// Applies `perm` to every piece of per-particle state of the world (see the module docs).
 pub fn renumber_world(world: &mut World, perm: &Permutation) {
     renumber_resource::<Particles>(world, perm);
-    world.resource_scope(|world, mut list: Mut<NeighbourList>| {
-        list.renumber(perm, world.resource::<Particles>())
-    });
-    renumber_resource::<WallContactHistory>(world, perm);
-    renumber_resource::<CoulombState>(world, perm);
-    renumber_resource::<ImageState>(world, perm);
-    renumber_resource::<ColumnState>(world, perm);
-    renumber_resource::<GasParticleForces>(world, perm);
-    renumber_resource::<HeldForces>(world, perm);
-    for mut index in world.query::<&mut ParticleIndex>().iter_mut(world) {
-        index.0 = perm.old_to_new[index.0 as usize];
-    }
     let hooks = world.get_resource::<RenumberHooks>().map(|h| h.0.clone());
     for hook in hooks.into_iter().flatten() {
         hook(world, perm);

@@ -21,6 +21,7 @@
 //! added to the particles on every DEM step until the next gas step.
 
 use super::field::{ChunkDeposit, GasField, Nodes};
+use crate::renumber::{Permutation, Renumber};
 use crate::parallel::{CHUNK, thread_share};
 use crate::state::{HeldForces, Particles};
 use bevy_ecs::prelude::*;
@@ -272,5 +273,14 @@ pub fn hold_gas_forces(
 ) {
     if forces.total.len() == particles.len() {
         held.refresh("di_felice_drag", forces.is_changed(), &forces.total);
+    }
+}
+
+impl Renumber for GasParticleForces {
+    fn renumber(&mut self, perm: &Permutation) {
+        perm.gather(&mut self.beta);
+        perm.gather(&mut self.drag);
+        perm.gather(&mut self.pressure);
+        perm.gather(&mut self.total);
     }
 }

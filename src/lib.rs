@@ -8,6 +8,9 @@ pub mod cli;
 pub mod health;
 pub mod hooks;
 pub mod output;
+/// The plug-in API guide, docs/PLUGIN_API.md (its code blocks run as doc tests).
+#[doc = include_str!("../docs/PLUGIN_API.md")]
+pub mod plugin_api {}
 pub mod plugins;
 pub mod registry;
 pub mod report;

@@ -9,15 +9,16 @@
 //! (name: "uniform_electric_field", params: (field: (1e5, 0, 0))),
 //! ```
 //!
-//! Run it: `cargo run --release --example uniform_field -- run examples/uniform_field.ron`
-//! (every `triboflow` sub-command works, with this system added to the registry).
+//! Run it: `cargo run --release -p triboflow-example-plugins -- run
+//! examples/plugins/scenarios/uniform_field.ron` (every `triboflow` sub-command works, with this
+//! crate's systems added to the registry).
 
 use bevy_ecs::prelude::Query;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use triboflow::systems::StepSet;
 use triboflow::systems::components::{Charge, Force};
-use triboflow::{Install, ParamDoc, Registry, SystemPlugin};
+use triboflow::{Install, ParamDoc, SystemPlugin};
 
 /// Parameters of `uniform_electric_field`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -46,16 +47,4 @@ impl SystemPlugin for UniformElectricField {
         });
         Ok(())
     }
-}
-
-/// The built-in registry plus this system.
-pub fn registry() -> Registry {
-    let mut r = Registry::with_builtin();
-    r.register::<UniformElectricField>();
-    r
-}
-
-#[allow(dead_code)] // the integration test includes this file without calling main
-fn main() -> std::process::ExitCode {
-    triboflow::cli::main_with(std::sync::Arc::new(registry()))
 }

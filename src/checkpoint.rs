@@ -14,7 +14,7 @@
 
 mod format4;
 
-use crate::output::write_atomic;
+use crate::files::write_atomic;
 use anyhow::{Context, Result, bail};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};

@@ -32,7 +32,7 @@
 //! found by the checks and the `max_speed` samples (two of the fastest particles head-on), and
 //! gives the gas's acoustic Courant number of its last sub-step (stable below 1).
 
-use crate::simulation::Simulation;
+use crate::hooks::TimeSeries;
 use bevy_ecs::prelude::World;
 use glam::DVec3;
 use std::fmt;
@@ -101,10 +101,11 @@ pub struct Health {
 }
 
 impl Health {
-    /// The check of `sim`'s run, with the largest speed of its `max_speed` samples so far (a
-    /// resumed run remembers the speeds of its earlier invocations).
-    pub fn new(sim: &Simulation) -> Self {
-        let ts = sim.timeseries();
+    /// The check of the run of `world` (overlaps above `max_overlap` of a radius are a
+    /// blow-up), with the largest speed of its `max_speed` samples so far (a resumed run
+    /// remembers the speeds of its earlier invocations).
+    pub fn new(world: &World, max_overlap: f64) -> Self {
+        let ts = world.resource::<TimeSeries>();
         let sampled = ts
             .header
             .iter()
@@ -117,16 +118,16 @@ impl Health {
                     .fold(0.0, f64::max)
             });
         Health {
-            max_overlap: sim.scenario.checks.max_overlap,
+            max_overlap,
             largest_speed: sampled,
-            last_good_step: sim.clock().step,
+            last_good_step: world.resource::<Clock>().step,
         }
     }
 
-    /// Checks the state of `sim` (reading it only); on a blow-up, says where and why.
-    pub fn check(&mut self, sim: &Simulation) -> Result<(), Box<BlowUp>> {
-        let clock = sim.clock();
-        match find_problem(&sim.world, self.max_overlap) {
+    /// Checks the state of `world` (reading it only); on a blow-up, says where and why.
+    pub fn check(&mut self, world: &World) -> Result<(), Box<BlowUp>> {
+        let clock = *world.resource::<Clock>();
+        match find_problem(world, self.max_overlap) {
             Ok(speed) => {
                 self.largest_speed = self.largest_speed.max(speed);
                 self.last_good_step = clock.step;
@@ -135,7 +136,7 @@ impl Health {
             Err(problem) => Err(Box::new(BlowUp {
                 step: clock.step,
                 time: clock.time(),
-                cause: likely_cause(&sim.world, self.largest_speed, &problem),
+                cause: likely_cause(world, self.largest_speed, &problem),
                 problem,
                 last_good_step: self.last_good_step,
             })),

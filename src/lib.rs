@@ -5,6 +5,7 @@
 
 pub mod checkpoint;
 pub mod cli;
+pub mod files;
 pub mod health;
 pub mod hooks;
 pub mod output;

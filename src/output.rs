@@ -11,6 +11,7 @@
 //! - `final_state.csv`: the particles at the end, readable by `particles: Csv(path: ...)`;
 //! - `checkpoint.bin`: the whole state, for `triboflow resume`.
 
+pub use crate::files::write_atomic;
 use crate::hooks::TimeSeries;
 use crate::table::{Quote, Table, csv_text};
 use anyhow::{Context, Result, bail};
@@ -19,23 +20,6 @@ use std::fmt::Write as _;
 use std::path::Path;
 use triboflow_systems::state::{Particles, SpeciesTable};
 
-/// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    {
-        use std::io::Write;
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        f.sync_all().ok();
-    }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-}
 
 /// The time series as CSV text (header, then rows; shortest round-trip number format).
 pub fn timeseries_csv(ts: &TimeSeries) -> String {

@@ -147,7 +147,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
             reason: "ended after its last checkpoint (killed, or still running)".into(),
         })
     };
-    let mut health = Health::new(sim);
+    let mut health = Health::new(&sim.world, sim.scenario.checks.max_overlap);
     // The step of the checkpoint the run directory holds: the one resumed from, none yet for a
     // new run. A blown-up state is never written over it.
     let mut last_checkpoint = (start_step > 0).then_some(start_step);
@@ -155,7 +155,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         bar.finish_and_clear();
         stop_blown_up(sim, dir, &log, &b, (started, start_step), last_checkpoint)
     };
-    if let Err(b) = health.check(sim) {
+    if let Err(b) = health.check(&sim.world) {
         return blown_up(sim, b, last_checkpoint);
     }
     if start_step == 0 && (snapshot_every.is_some() || snapshot_due(0)) {
@@ -176,7 +176,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
         let new_rows = sim.timeseries().rows.len();
         // Every output and stop condition below sees only a checked state (crate::health).
         if (snapshot_now || checkpoint_due || new_rows != rows || step.is_multiple_of(CHECK_EVERY))
-            && let Err(b) = health.check(sim)
+            && let Err(b) = health.check(&sim.world)
         {
             return blown_up(sim, b, last_checkpoint);
         }
@@ -221,7 +221,7 @@ fn run_in_pool(sim: &mut Simulation, dir: &RunDir, opts: &RunOptions) -> Result<
             }
         }
     }
-    if let Err(b) = health.check(sim) {
+    if let Err(b) = health.check(&sim.world) {
         return blown_up(sim, b, last_checkpoint);
     }
     bar.finish_and_clear();

@@ -167,11 +167,30 @@ pub fn sync_particle_components(world: &mut World) {
     });
 }
 
+/// The ongoing contacts of `list` held by each particle (the pairs it is the first member of).
+fn contact_records(list: &NeighbourList, p: &Particles) -> Vec<Vec<ContactRecord>> {
+    (0..p.len())
+        .map(|i| {
+            if list.row_start.len() != p.len() + 1 {
+                return Vec::new();
+            }
+            (list.row_start[i] as usize..list.row_start[i + 1] as usize)
+                .filter(|&k| list.history[k].max_area > 0.0)
+                .map(|k| ContactRecord {
+                    partner_id: p.id[list.partner[k] as usize],
+                    tangential_force: list.history[k].tangential_force,
+                    max_area: list.history[k].max_area,
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Writes the ongoing contacts of the neighbour list into the `ContactHistory` components.
 pub fn sync_contact_history(world: &mut World) {
     let Some(records) = world
         .get_resource::<NeighbourList>()
-        .map(|l| l.contact_records(world.resource::<Particles>()))
+        .map(|l| contact_records(l, world.resource::<Particles>()))
     else {
         return;
     };

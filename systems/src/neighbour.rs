@@ -291,25 +291,6 @@ impl NeighbourList {
             .filter(|&(_, k)| self.history[k].max_area > 0.0)
             .map(|(i, k)| (i, self.partner[k] as usize))
     }
-
-    /// The ongoing contacts held by each particle, for the component mirror.
-    pub fn contact_records(&self, p: &Particles) -> Vec<Vec<crate::components::ContactRecord>> {
-        (0..p.len())
-            .map(|i| {
-                if self.row_start.len() != p.len() + 1 {
-                    return Vec::new();
-                }
-                (self.row_start[i] as usize..self.row_start[i + 1] as usize)
-                    .filter(|&k| self.history[k].max_area > 0.0)
-                    .map(|k| crate::components::ContactRecord {
-                        partner_id: p.id[self.partner[k] as usize],
-                        tangential_force: self.history[k].tangential_force,
-                        max_area: self.history[k].max_area,
-                    })
-                    .collect()
-            })
-            .collect()
-    }
 }
 
 /// The (row i, slot k) of every listed pair, in list order.

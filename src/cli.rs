@@ -6,8 +6,8 @@
 
 use crate as triboflow;
 use crate::registry::Registry;
-pub use crate::run::{absolutize_paths, apply_until, resume_simulation};
 use crate::run::{RunDir, RunOptions, run, run_dir_scenario_name, summary_text};
+pub use crate::run::{absolutize_paths, apply_until, resume_simulation};
 use crate::scenario::{LoadedScenario, Scenario};
 use crate::simulation::{Simulation, StepProfile};
 use anyhow::{Context, Result, bail};

@@ -20,7 +20,6 @@ use std::fmt::Write as _;
 use std::path::Path;
 use triboflow_systems::state::{Particles, SpeciesTable};
 
-
 /// The time series as CSV text (header, then rows; shortest round-trip number format).
 pub fn timeseries_csv(ts: &TimeSeries) -> String {
     csv_text(

@@ -3,7 +3,9 @@
 //! deserialises it straight from the scenario file (so a wrong parameter is reported at its line
 //! and column) and installs it into the world and the step schedule.
 
-use crate::hooks::{MirrorSync, Observable, Observables, Persisted, Slot, SnapshotWriter, SnapshotWriters};
+use crate::hooks::{
+    MirrorSync, Observable, Observables, Persisted, Slot, SnapshotWriter, SnapshotWriters,
+};
 use anyhow::Result;
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleConfigs};
@@ -271,10 +273,7 @@ impl Install<'_> {
     /// Registers a writer of extra snapshot files (called with the run directory and the step at
     /// every particle snapshot).
     pub fn add_snapshot_writer(&mut self, f: SnapshotWriter) {
-        self.world
-            .resource_mut::<SnapshotWriters>()
-            .0
-            .push(f);
+        self.world.resource_mut::<SnapshotWriters>().0.push(f);
     }
 
     /// Registers a function that refreshes entity components from dense state at each sample.

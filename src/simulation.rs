@@ -2,7 +2,7 @@
 
 use crate::checkpoint::{Encoding, State};
 pub use crate::hooks::{
-    LoadFn, MirrorSync, Observable, Observables, Persisted, SnapshotWriter, SnapshotWriters, Slot,
+    LoadFn, MirrorSync, Observable, Observables, Persisted, Slot, SnapshotWriter, SnapshotWriters,
     TimeSeries, sample,
 };
 use crate::registry::Install;

@@ -67,7 +67,11 @@ fn shipped_scenarios_are_valid() {
             }
         }
     }
-    assert!(files.len() > 30, "found only {} scenario files", files.len());
+    assert!(
+        files.len() > 30,
+        "found only {} scenario files",
+        files.len()
+    );
     for f in files {
         Scenario::load(&f, &registry).unwrap_or_else(|e| panic!("{e}"));
     }

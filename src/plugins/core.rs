@@ -1,7 +1,7 @@
 //! Core DEM systems: neighbour search, Hertz-Mindlin contacts, gravity, integration, diagnostics.
 
-use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
 use crate::hooks::{Observable, Observables, sample};
+use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
 use anyhow::Result;
 use bevy_ecs::prelude::*;
 use glam::DVec3;

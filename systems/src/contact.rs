@@ -1042,4 +1042,3 @@ fn cross_chunk_forces<V: ContactSpace>(
         V::spin_add_to_space(arm * radius[j], &mut torque[j - start]);
     }
 }
-

@@ -51,10 +51,10 @@
 //! pair forces in the fixed chunks of the [`CoulombList`] reduced in chunk order, transforms line
 //! by line): the forces are bit-identical on any thread count.
 
-use crate::renumber::{Permutation, Renumber};
 use crate::EPSILON_0;
 use crate::electrostatics::{CHUNK, COULOMB_CONSTANT, CoulombList, Cutoff, due};
 use crate::parallel::thread_share;
+use crate::renumber::{Permutation, Renumber};
 use crate::state::{Clock, HeldForces, Particles, Walls};
 use bevy_ecs::prelude::*;
 use glam::DVec3;

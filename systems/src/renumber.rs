@@ -15,9 +15,9 @@
 //! knows none of them. Particle ids (`Particles::id`) never change.
 
 use crate::state::{HeldForces, Particles};
-use std::any::TypeId;
 use bevy_ecs::component::Mutable;
 use bevy_ecs::prelude::*;
+use std::any::TypeId;
 
 /// A new numbering of the particles: new index k holds the particle that had index
 /// `new_to_old[k]`.

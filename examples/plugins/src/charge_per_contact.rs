@@ -46,7 +46,10 @@ impl SystemPlugin for ChargePerContact {
     const REQUIRES: &'static [&'static str] = &["hertz_mindlin"];
     fn validate(&self) -> Result<(), String> {
         if !(self.charge.is_finite() && self.charge >= 0.0) {
-            return Err(format!("charge must be a finite value >= 0 [C], got {}", self.charge));
+            return Err(format!(
+                "charge must be a finite value >= 0 [C], got {}",
+                self.charge
+            ));
         }
         Ok(())
     }

@@ -24,7 +24,10 @@ fn collide(sp0: &str, sp1: &str) -> (f64, f64) {
     );
     let s = run_steps(s, 1500);
     let p = s.particles();
-    assert!(p.velocity[by_id(&s, 0)].x < 0.0, "the particles did not collide");
+    assert!(
+        p.velocity[by_id(&s, 0)].x < 0.0,
+        "the particles did not collide"
+    );
     (p.charge[by_id(&s, 0)], p.charge[by_id(&s, 1)])
 }
 

@@ -15,7 +15,11 @@ fn lattice() -> String {
     for j in 0..30 {
         for i in 0..20 {
             let k = j * 20 + i;
-            let (species, q) = if (i + j) % 2 == 0 { ("a", 1e-14) } else { ("b", -1e-14) };
+            let (species, q) = if (i + j) % 2 == 0 {
+                ("a", 1e-14)
+            } else {
+                ("b", -1e-14)
+            };
             let (x, y) = (1e-4 + i as f64 * d, 5e-5 + j as f64 * d);
             writeln!(rows, "{k},{x:e},{y:e},0,5e-5,{species},0,0,0,0,0,0,{q:e}").unwrap();
         }
@@ -33,7 +37,11 @@ const ALL_FORCES: &str = r#"(name: "neighbour_grid"), (name: "hertz_mindlin", pa
     (name: "gravity"),"#;
 
 fn velocity_bits(s: &Simulation) -> Vec<[u64; 3]> {
-    s.particles().velocity.iter().map(|v| v.to_array().map(f64::to_bits)).collect()
+    s.particles()
+        .velocity
+        .iter()
+        .map(|v| v.to_array().map(f64::to_bits))
+        .collect()
 }
 
 /// From rest, one step of either integrator sets v = dt (F/m + g) with the same expression, so
@@ -46,20 +54,38 @@ fn a_plug_in_integrator_receives_every_force_of_the_step() {
     let rows = lattice();
     let column = (2.2e-3, 6e-3);
     let step_once = |systems: &str, integrator: &str| {
-        let mut s = build(dir.path(), &rows, column, WALLS, "RayleighFraction(0.2)", systems, integrator);
+        let mut s = build(
+            dir.path(),
+            &rows,
+            column,
+            WALLS,
+            "RayleighFraction(0.2)",
+            systems,
+            integrator,
+        );
         s.step();
         velocity_bits(&s)
     };
     let leapfrog = step_once(ALL_FORCES, "integration");
     let euler = step_once(ALL_FORCES, "explicit_euler");
     let differing = leapfrog.iter().zip(&euler).filter(|(a, b)| a != b).count();
-    assert_eq!(differing, 0, "{differing} of 600 particles got a different force");
+    assert_eq!(
+        differing, 0,
+        "{differing} of 600 particles got a different force"
+    );
     let contacts_only = step_once(
         r#"(name: "neighbour_grid"), (name: "hertz_mindlin", params: (restitution: Some(0.9))), (name: "gravity"),"#,
         "explicit_euler",
     );
-    let changed = euler.iter().zip(&contacts_only).filter(|(a, b)| a != b).count();
-    assert!(changed > 550, "held forces changed only {changed} of 600 velocities");
+    let changed = euler
+        .iter()
+        .zip(&contacts_only)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(
+        changed > 550,
+        "held forces changed only {changed} of 600 velocities"
+    );
 }
 
 /// An elastic head-on collision of two equal spheres (Hertz, no damping, no friction effect):
@@ -104,12 +130,21 @@ fn ratios(errors: &[f64]) -> Vec<f64> {
 fn contact_case_agrees_to_the_integrators_order() {
     let v0 = 0.1;
     let error = |v: Vec<f64>| v.iter().map(|v| (v + v0).abs() / v0).collect::<Vec<_>>();
-    let (euler, leapfrog) = (error(head_on("explicit_euler")), error(head_on("integration")));
+    let (euler, leapfrog) = (
+        error(head_on("explicit_euler")),
+        error(head_on("integration")),
+    );
     for r in ratios(&euler) {
-        assert!((1.7..2.5).contains(&r), "Euler not first order: errors {euler:?}");
+        assert!(
+            (1.7..2.5).contains(&r),
+            "Euler not first order: errors {euler:?}"
+        );
     }
     for r in ratios(&leapfrog) {
-        assert!((3.2..4.8).contains(&r), "leapfrog not second order: errors {leapfrog:?}");
+        assert!(
+            (3.2..4.8).contains(&r),
+            "leapfrog not second order: errors {leapfrog:?}"
+        );
     }
     assert!(leapfrog[0] < euler[0] / 100.0, "{leapfrog:?} vs {euler:?}");
 }
@@ -121,7 +156,10 @@ fn contact_case_agrees_to_the_integrators_order() {
 fn charged_fall(integrator: &str) -> Vec<f64> {
     let dir = tempfile::tempdir().unwrap();
     let (q, r0): (f64, f64) = (1e-12, 5e-4);
-    let rows = format!("0,1e-3,1e-3,0,5e-5,a,0,0,0,0,0,0,{q:e}\n1,1.5e-3,1e-3,0,5e-5,b,0,0,0,0,0,0,{:e}\n", -q);
+    let rows = format!(
+        "0,1e-3,1e-3,0,5e-5,a,0,0,0,0,0,0,{q:e}\n1,1.5e-3,1e-3,0,5e-5,b,0,0,0,0,0,0,{:e}\n",
+        -q
+    );
     let m = 1500.0 * 4.0 / 3.0 * std::f64::consts::PI * 5e-5f64.powi(3);
     let k = 1.0 / (4.0 * std::f64::consts::PI * 8.854_187_812_8e-12);
     let kk = k * q * q * 2.0 / m;
@@ -157,8 +195,14 @@ fn charged_case_agrees_to_the_integrators_order() {
     let (euler, leapfrog) = (charged_fall("explicit_euler"), charged_fall("integration"));
     for errors in [&euler, &leapfrog] {
         for r in ratios(errors) {
-            assert!((1.8..2.2).contains(&r), "not first order: errors {errors:?}");
+            assert!(
+                (1.8..2.2).contains(&r),
+                "not first order: errors {errors:?}"
+            );
         }
     }
-    assert!(euler.iter().zip(&leapfrog).all(|(e, l)| e * l < 0.0), "{euler:?} {leapfrog:?}");
+    assert!(
+        euler.iter().zip(&leapfrog).all(|(e, l)| e * l < 0.0),
+        "{euler:?} {leapfrog:?}"
+    );
 }

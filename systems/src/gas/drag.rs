@@ -21,8 +21,8 @@
 //! added to the particles on every DEM step until the next gas step.
 
 use super::field::{ChunkDeposit, GasField, Nodes};
-use crate::renumber::{Permutation, Renumber};
 use crate::parallel::{CHUNK, thread_share};
+use crate::renumber::{Permutation, Renumber};
 use crate::state::{HeldForces, Particles};
 use bevy_ecs::prelude::*;
 use glam::DVec3;

@@ -22,7 +22,15 @@ pub const MATERIALS: &str = r#"materials: [
 /// Builds a quasi-2D simulation of `rows` (particle CSV rows) in a `width` x `height` column
 /// with the given walls, time step and systems; `integrator` is the name of the integration
 /// entry.
-pub fn build(dir: &Path, rows: &str, column: (f64, f64), walls: &str, time_step: &str, systems: &str, integrator: &str) -> Simulation {
+pub fn build(
+    dir: &Path,
+    rows: &str,
+    column: (f64, f64),
+    walls: &str,
+    time_step: &str,
+    systems: &str,
+    integrator: &str,
+) -> Simulation {
     std::fs::write(
         dir.join("particles.csv"),
         format!("id,x,y,z,radius,species,vx,vy,vz,wx,wy,wz,charge\n{rows}"),

@@ -18,9 +18,10 @@ use bevy_ecs::prelude::*;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::path::Path;
 use triboflow::scenario::Scenario;
+use triboflow::systems::cell_grid::CellGrid;
 use triboflow::systems::contact::WallContactHistory;
 use triboflow::systems::diagnostics::Agglomerates;
-use triboflow::systems::neighbour::{CellGrid, NeighbourList};
+use triboflow::systems::neighbour::NeighbourList;
 use triboflow::systems::renumber::{Permutation, renumber_world};
 use triboflow::systems::state::{Clock, ContactStats, Particles, Wall, Walls};
 use triboflow::{Registry, Simulation};
@@ -92,7 +93,7 @@ fn dem_step(c: &mut Criterion) {
             let cell = 2.0 * p.radius.iter().cloned().fold(0.0, f64::max);
             renumber_world(
                 world,
-                &Permutation::new(CellGrid::new(p, cell).cell_order()),
+                &Permutation::new(CellGrid::new(&p.position, cell).cell_order()),
             );
         })
     });

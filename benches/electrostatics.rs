@@ -28,7 +28,7 @@ use std::hint::black_box;
 use std::path::Path;
 use triboflow::scenario::Scenario;
 use triboflow::systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn};
-use triboflow::systems::electrostatics::{COULOMB_CONSTANT, CoulombState, ImageState};
+use triboflow::systems::electrostatics::{COULOMB_CONSTANT, CoulombState, ImageState, PairKernel};
 use triboflow::systems::state::{Column, Walls};
 use triboflow::{Registry, Simulation};
 
@@ -60,7 +60,7 @@ fn electrostatics(c: &mut Criterion) {
         let particles = coulomb.particles().clone();
         let mut state = coulomb.world.resource::<CoulombState>().clone();
         group.bench_function(format!("coulomb_update/{threads}_threads"), |b| {
-            pool.install(|| b.iter(|| state.update(&particles)))
+            pool.install(|| b.iter(|| state.update(&particles, PairKernel::default())))
         });
         let walls = conducting.world.resource::<Walls>().clone();
         let column = *conducting.world.resource::<Column>();
@@ -70,7 +70,7 @@ fn electrostatics(c: &mut Criterion) {
         group.bench_function(format!("cutoff_image_update/{threads}_threads"), |b| {
             pool.install(|| {
                 b.iter(|| {
-                    cutoff.update(&particles);
+                    cutoff.update(&particles, PairKernel::default());
                     image.update(&particles, &walls)
                 })
             })
@@ -111,7 +111,7 @@ fn electrostatics(c: &mut Criterion) {
 fn listed_pairs(sim: &Simulation) -> (Vec<f64>, Vec<f64>) {
     let p = sim.particles();
     let mut state = sim.world.resource::<CoulombState>().clone();
-    state.update(p);
+    state.update(p, PairKernel::default());
     let list = &state.list;
     let (mut qq, mut r2) = (Vec::new(), Vec::new());
     for a in 0..list.order.len() {

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 use triboflow::systems::DVec3;
 use triboflow::systems::coulomb_column::{Assignment, ColumnState, ColumnWalls, CoulombColumn};
-use triboflow::systems::electrostatics::{CoulombState, Cutoff, ImageState};
+use triboflow::systems::electrostatics::{CoulombState, Cutoff, ImageState, PairKernel};
 use triboflow::systems::state::{Column, Particles, Walls};
 
 /// Minimum time [s] of `repeats` calls of `f`, and its last result.
@@ -118,9 +118,9 @@ fn main() -> anyhow::Result<()> {
     let rc = 10.0 * radius;
     let mut coulomb = CoulombState::new(rc, 0.05 * rc, 1);
     let mut image = ImageState::new(rc, 1);
-    coulomb.update(&p);
+    coulomb.update(&p, PairKernel::default());
     let (seconds, cut) = timed(repeats, || {
-        coulomb.update(&p);
+        coulomb.update(&p, PairKernel::default());
         image.update(&p, &walls);
         coulomb
             .force

@@ -84,8 +84,12 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
-    /// List every registered system with its parameters, defaults and units.
-    Systems,
+    /// List every registered system with its parameters: name, unit, default, range and doc.
+    Systems {
+        /// Write it as Markdown, a parameter table per system (docs/systems.md is this output).
+        #[arg(long)]
+        markdown: bool,
+    },
     /// Time a scenario's step loop (no outputs) and print
     /// `bench=NAME threads=T particle_steps_per_s=X`, then
     /// `bench=NAME threads=T projected_hours=H duration_s=D steps=N`: the wall time of the
@@ -189,10 +193,14 @@ pub fn load_scenario(
             .scenario
             .set(s, registry)
             .map_err(anyhow::Error::msg)?;
-        // The file was valid: what fails now is this override's fault.
-        loaded
-            .validate()
-            .map_err(|e| anyhow::anyhow!("--set `{s}`: {}", e.message))?;
+    }
+    // The file was valid: what fails now is the overrides' fault. They are checked together,
+    // so that values that must change at once (species shares summing to 1) can be set by two.
+    if !overrides.set.is_empty() {
+        loaded.validate().map_err(|e| {
+            let sets: Vec<String> = overrides.set.iter().map(|s| format!("`{s}`")).collect();
+            anyhow::anyhow!("--set {}: {}", sets.join(" "), e.message)
+        })?;
     }
     if let Some(t) = until {
         apply_until(&mut loaded, t)?;
@@ -360,8 +368,13 @@ fn dispatch(cli: Cli, registry: &Arc<Registry>) -> Result<()> {
             }
             Ok(())
         }
-        Command::Systems => {
-            say(registry.describe().trim_end())?;
+        Command::Systems { markdown } => {
+            let text = if markdown {
+                registry.markdown()
+            } else {
+                registry.describe()
+            };
+            say(text.trim_end())?;
             Ok(())
         }
         Command::Report {

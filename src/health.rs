@@ -36,9 +36,10 @@ use crate::hooks::TimeSeries;
 use bevy_ecs::prelude::World;
 use glam::DVec3;
 use std::fmt;
+use triboflow_systems::cell_grid::CellGrid;
 use triboflow_systems::contact::ContactCoefficients;
 use triboflow_systems::gas::{GasField, GasParticleForces};
-use triboflow_systems::neighbour::{CellGrid, NeighbourList};
+use triboflow_systems::neighbour::NeighbourList;
 use triboflow_systems::state::{
     Clock, Column, HeldForces, Material, Particles, SpeciesTable, Walls,
 };
@@ -435,7 +436,7 @@ pub fn check_overlaps(
         }
     }
     let r_max = p.radius.iter().copied().fold(0.0, f64::max);
-    let grid = CellGrid::new(p, 2.0 * r_max);
+    let grid = CellGrid::new(&p.position, 2.0 * r_max);
     for i in 0..p.len() {
         let mut found: Option<(usize, f64)> = None;
         grid.for_each_near(p.position[i], |j| {

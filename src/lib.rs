@@ -25,3 +25,5 @@ pub use registry::{Install, ParamDoc, Registry, SystemPlugin};
 pub use scenario::Scenario;
 pub use simulation::Simulation;
 pub use triboflow_systems as systems;
+/// The `Params` trait and `#[derive(Params)]` (see [`triboflow_systems::params`]).
+pub use triboflow_systems::Params;

@@ -1,7 +1,9 @@
 //! The system registry: every physical effect a scenario can list, by name, with its typed
-//! parameters. A plug-in is its parameter struct implementing [`SystemPlugin`]; the registry
-//! deserialises it straight from the scenario file (so a wrong parameter is reported at its line
-//! and column) and installs it into the world and the step schedule.
+//! parameters. A plug-in is its parameter struct implementing [`SystemPlugin`] and, through
+//! `#[derive(Params)]`, [`Params`] (defaults, documentation and ranges declared once, on the
+//! fields); the registry deserialises it straight from the scenario file (so a wrong parameter is
+//! reported at its line and column), checks its ranges and [`SystemPlugin::validate`], and
+//! installs it into the world and the step schedule.
 
 use crate::hooks::{
     MirrorSync, Observable, Observables, Persisted, Slot, SnapshotWriter, SnapshotWriters,
@@ -15,21 +17,14 @@ use serde::de::DeserializeOwned;
 use std::any::Any;
 use std::fmt::Debug;
 use triboflow_systems::StepSet;
+pub use triboflow_systems::params::{ParamDoc, Params};
 use triboflow_systems::state::Clock;
 
-/// Documentation of one parameter: name, unit, meaning.
-#[derive(Clone, Copy, Debug)]
-pub struct ParamDoc {
-    pub name: &'static str,
-    pub unit: &'static str,
-    pub doc: &'static str,
-}
-
 /// A system that a scenario can list. The implementing type is the system's parameter struct
-/// (`#[serde(default, deny_unknown_fields)]`), written in a scenario as
-/// `(name: "NAME", every: k, params: (...))`.
+/// (`#[derive(Params)]`, `#[serde(default, deny_unknown_fields)]`), written in a scenario as
+/// `(name: "NAME", every: k, params: (...))`; its parameters are [`Params::PARAMS`].
 pub trait SystemPlugin:
-    Serialize + DeserializeOwned + Default + Clone + Debug + Send + Sync + 'static
+    Params + Serialize + DeserializeOwned + Clone + Debug + Send + Sync + 'static
 {
     /// Name in scenario files.
     const NAME: &'static str;
@@ -37,8 +32,6 @@ pub trait SystemPlugin:
     const STEP: StepSet;
     /// What it does, with the equation.
     const DOC: &'static str;
-    /// One entry per parameter field.
-    const PARAMS: &'static [ParamDoc];
     /// Systems that must be listed in the same scenario (each met by a system of that name or
     /// by one that [`SystemPlugin::PROVIDES`] it).
     const REQUIRES: &'static [&'static str] = &[];
@@ -49,7 +42,8 @@ pub trait SystemPlugin:
     /// May a scenario list the system more than once (each entry installing its own copy)?
     /// A scenario that lists a system twice is refused unless it says so.
     const REPEATABLE: bool = false;
-    /// Range checks; the message names the parameter and what was expected.
+    /// Checks beyond the declared ranges (run after [`Params::check_ranges`]), e.g. between
+    /// fields; the message names the parameter and what was expected.
     fn validate(&self) -> Result<(), String> {
         Ok(())
     }
@@ -133,7 +127,7 @@ impl Registry {
             d: &mut dyn erased_serde::Deserializer,
         ) -> Result<Box<dyn DynPlugin>, erased_serde::Error> {
             let p: P = erased_serde::deserialize(d)?;
-            p.validate().map_err(|m| {
+            p.check_ranges().and_then(|()| p.validate()).map_err(|m| {
                 <erased_serde::Error as serde::de::Error>::custom(format!("{}: {m}", P::NAME))
             })?;
             Ok(Box::new(p))
@@ -167,12 +161,18 @@ impl Registry {
         self.entries.iter().map(|e| e.name).collect()
     }
 
-    /// Human-readable list of every system with its parameters, defaults and units.
-    pub fn describe(&self) -> String {
-        let mut out = String::new();
+    /// The entries in step order, then by name.
+    fn sorted(&self) -> Vec<&RegistryEntry> {
         let mut entries: Vec<_> = self.entries.iter().collect();
         entries.sort_by_key(|e| (e.step, e.name));
-        for e in entries {
+        entries
+    }
+
+    /// Human-readable list of every system with, per parameter, its name, unit, default, range
+    /// and doc (`triboflow systems`).
+    pub fn describe(&self) -> String {
+        let mut out = String::new();
+        for e in self.sorted() {
             out += &format!("{}  [{}]\n", e.name, e.step.label());
             for line in e.doc.lines() {
                 out += &format!("    {}\n", line.trim());
@@ -183,21 +183,140 @@ impl Registry {
             if !e.provides.is_empty() {
                 out += &format!("    stands in for: {}\n", e.provides.join(", "));
             }
-            let defaults = serde_json::to_value(&*(e.default)()).unwrap_or_default();
-            for p in e.params {
-                let d = defaults
-                    .get(p.name)
-                    .map(|v| v.to_string())
-                    .unwrap_or_else(|| "-".into());
-                out += &format!(
-                    "    {:<28} default {:<14} [{}]  {}\n",
-                    p.name, d, p.unit, p.doc
-                );
+            for (p, default) in e.params.iter().zip(e.defaults()) {
+                let range = if p.range.is_empty() {
+                    String::new()
+                } else {
+                    format!(", range {}", p.range)
+                };
+                out += &format!("    {} [{}], default {default}{range}\n", p.name, p.unit);
+                out += &format!("        {}\n", p.doc);
             }
             out += "\n";
         }
         out
     }
+
+    /// The same as [`Registry::describe`] as Markdown: a section and a parameter table per
+    /// system (`triboflow systems --markdown`, docs/systems.md).
+    pub fn markdown(&self) -> String {
+        let cell = |s: &str| s.replace('|', "\\|");
+        let mut out = String::from(
+            "# Systems\n\n\
+             The systems a scenario can list, in step order, with their parameters: written by\n\
+             `triboflow systems --markdown` from the parameter declarations (do not edit; a test\n\
+             compares this file with the command's output).\n",
+        );
+        for e in self.sorted() {
+            out += &format!("\n## `{}`\n\n", e.name);
+            out += &format!("Phase: {}.", e.step.label());
+            if !e.requires.is_empty() {
+                out += &format!(" Requires: {}.", e.requires.join(", "));
+            }
+            if !e.provides.is_empty() {
+                out += &format!(" Stands in for: {}.", e.provides.join(", "));
+            }
+            out += "\n\n";
+            let doc: Vec<_> = e.doc.lines().map(str::trim).collect();
+            out += &doc.join("\n");
+            out += "\n";
+            if e.params.is_empty() {
+                out += "\nNo parameters.\n";
+                continue;
+            }
+            out += "\n| parameter | unit | default | range | meaning |\n|---|---|---|---|---|\n";
+            for (p, default) in e.params.iter().zip(e.defaults()) {
+                out += &format!(
+                    "| `{}` | {} | `{}` | {} | {} |\n",
+                    p.name,
+                    cell(p.unit),
+                    cell(&default),
+                    cell(p.range),
+                    cell(p.doc)
+                );
+            }
+        }
+        out
+    }
+
+    /// What is missing from the parameter declarations: a parameter without a doc or a unit, or
+    /// a list of names that is not the list of fields of the default serialised to RON (a
+    /// renamed or skipped field). Empty when every system is complete.
+    pub fn undocumented(&self) -> Vec<String> {
+        let mut missing = Vec::new();
+        for e in self.sorted() {
+            for p in e.params {
+                if p.doc.trim().is_empty() || p.unit.trim().is_empty() {
+                    missing.push(format!("{}: `{}` has no doc or no unit", e.name, p.name));
+                }
+            }
+            let names: Vec<_> = e.params.iter().map(|p| p.name.to_string()).collect();
+            let fields: Vec<_> = e.default_fields().into_iter().map(|(n, _)| n).collect();
+            if names != fields {
+                missing.push(format!(
+                    "{}: parameters {names:?}, but the default's fields are {fields:?}",
+                    e.name
+                ));
+            }
+        }
+        missing
+    }
+}
+
+impl RegistryEntry {
+    /// (name, value) of every field of the default parameters, in RON.
+    fn default_fields(&self) -> Vec<(String, String)> {
+        let text = ron::to_string(&*(self.default)()).unwrap_or_default();
+        top_level_fields(&text)
+    }
+
+    /// The default of each parameter as text: the source text of its `default` expression, else
+    /// the value of the default parameters in RON.
+    fn defaults(&self) -> Vec<String> {
+        let values = self.default_fields();
+        self.params
+            .iter()
+            .map(|p| match p.default {
+                "" => values
+                    .iter()
+                    .find(|(n, _)| n == p.name)
+                    .map_or_else(|| "-".into(), |(_, v)| v.clone()),
+                d => d.to_string(),
+            })
+            .collect()
+    }
+}
+
+/// The `name:value` pairs of a RON struct `(a:1,b:Radii(2.0),c:"x,y")`, split at its top-level
+/// commas.
+fn top_level_fields(text: &str) -> Vec<(String, String)> {
+    let Some(inner) = text.strip_prefix('(').and_then(|t| t.strip_suffix(')')) else {
+        return Vec::new();
+    };
+    let (mut fields, mut depth, mut quoted, mut escaped, mut start) =
+        (Vec::new(), 0i32, false, false, 0);
+    let mut push = |part: &str| {
+        if let Some((name, value)) = part.split_once(':') {
+            fields.push((name.trim().to_string(), value.trim().to_string()));
+        }
+    };
+    for (i, c) in inner.char_indices() {
+        match c {
+            _ if escaped => escaped = false,
+            '\\' if quoted => escaped = true,
+            '"' => quoted = !quoted,
+            _ if quoted => {}
+            '(' | '[' | '{' => depth += 1,
+            ')' | ']' | '}' => depth -= 1,
+            ',' if depth == 0 => {
+                push(&inner[start..i]);
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    push(&inner[start..]);
+    fields
 }
 
 /// Run condition: true on every `k`-th DEM step.

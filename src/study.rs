@@ -123,7 +123,55 @@ pub fn require_particle_file(
     }
 }
 
-/// Runs one case to its end: new, resumed, or skipped when already finished.
+/// The path of the first field in which two scenarios differ, their durations aside (a study's
+/// `--until` sets those), or `None` when they are the same.
+fn first_difference(run: &Scenario, case: &Scenario) -> Option<String> {
+    fn walk(a: &serde_json::Value, b: &serde_json::Value, path: String) -> Option<String> {
+        use serde_json::Value::{Array, Object};
+        match (a, b) {
+            (Object(x), Object(y)) => {
+                let keys = x.keys().chain(y.keys().filter(|k| !x.contains_key(*k)));
+                keys.into_iter().find_map(|k| match (x.get(k), y.get(k)) {
+                    (Some(u), Some(v)) => walk(u, v, join(&path, k)),
+                    _ => Some(join(&path, k)),
+                })
+            }
+            (Array(x), Array(y)) if x.len() == y.len() => x
+                .iter()
+                .zip(y)
+                .enumerate()
+                .find_map(|(k, (u, v))| walk(u, v, join(&path, &k.to_string()))),
+            _ => (a != b).then_some(path),
+        }
+    }
+    fn join(path: &str, key: &str) -> String {
+        if path.is_empty() {
+            key.to_string()
+        } else {
+            format!("{path}.{key}")
+        }
+    }
+    let mut case = case.clone();
+    case.duration = run.duration;
+    // The same particle file under another path (the study moved, or was unpacked elsewhere).
+    if let (ParticleSource::Csv { path: a, .. }, ParticleSource::Csv { path: b, .. }) =
+        (&run.particles, &mut case.particles)
+        && a != b
+        && std::fs::read(&*a)
+            .ok()
+            .is_some_and(|x| std::fs::read(&*b).ok() == Some(x))
+    {
+        *b = a.clone();
+    }
+    let (a, b) = (
+        serde_json::to_value(run).ok()?,
+        serde_json::to_value(&case).ok()?,
+    );
+    walk(&a, &b, String::new())
+}
+
+/// Runs one case to its end: new, resumed, or skipped when already finished. A case whose file
+/// was edited since its run began is refused (the run would go on with the old scenario).
 fn run_case(
     loaded: &LoadedScenario,
     opts: &StudyOptions,
@@ -139,6 +187,18 @@ fn run_case(
     let checkpoint = dir.join("checkpoint.bin");
     let mut sim = if checkpoint.exists() {
         let mut sim = crate::run::resume_simulation(&dir, opts.until, registry)?;
+        let mut case = loaded.clone();
+        crate::run::absolutize_paths(&mut case);
+        if let Some(field) = first_difference(&sim.scenario, &case.scenario) {
+            bail!(
+                "{}: the case file differs from the scenario its run {} began with (first at `{field}`); \
+                 the run would go on with the old one. Delete {} to start the case again from the \
+                 edited file, or give the case another name",
+                case.file,
+                dir.display(),
+                dir.display()
+            );
+        }
         sim.scenario.duration = loaded.scenario.duration;
         let c = sim.clock();
         if c.step as f64 * c.dt >= loaded.scenario.duration * (1.0 - 1e-9) {

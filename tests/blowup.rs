@@ -14,16 +14,22 @@ use triboflow::checkpoint::Checkpoint;
 use triboflow::run::{RunDir, RunOptions, run};
 use triboflow::systems::StepSet;
 use triboflow::systems::state::{Clock, Particles};
-use triboflow::{Install, ParamDoc, Registry, SystemPlugin};
+use triboflow::{Install, Params, Registry, SystemPlugin};
 
 /// At step `at`, `what` = "velocity": particle `id` gets v = (NaN, 0, 0); "all": every particle
 /// gets v = (NaN, NaN, NaN); "overlap": particle `id` is moved to 0.8 x (R_1 + R_id) from
 /// particle 1 along x (a 20 % overlap for equal radii); "charge": q = +inf for `id`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 struct Poison {
+    /// The step that writes the bad value.
+    #[param(unit = "steps")]
     at: u64,
+    /// The particle's id.
+    #[param(unit = "-")]
     id: u64,
+    /// What goes bad: velocity, all, overlap or charge.
+    #[param(unit = "-")]
     what: String,
 }
 
@@ -31,7 +37,6 @@ impl SystemPlugin for Poison {
     const NAME: &'static str = "poison";
     const STEP: StepSet = StepSet::BodyForces;
     const DOC: &'static str = "test system: writes a bad value into the state at one step";
-    const PARAMS: &'static [ParamDoc] = &[];
     fn install(&self, ctx: &mut Install) -> anyhow::Result<()> {
         let Poison { at, id, what } = self.clone();
         ctx.add_system(move |clock: Res<Clock>, mut p: ResMut<Particles>| {

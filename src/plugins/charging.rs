@@ -7,10 +7,9 @@
 //! `maps/charge_density_<STEP>.csv` beside every particle snapshot), `initial_charge`, and the
 //! multi-rate error study of docs/charging.md.
 
-use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
+use crate::registry::{Install, Registry, SystemPlugin};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
-use triboflow_systems::StepSet;
 use triboflow_systems::charging::{self, ChargeLedger, CondenserCharging, condenser_charging};
 use triboflow_systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn, coulomb_column};
 use triboflow_systems::electrostatics::{
@@ -18,6 +17,7 @@ use triboflow_systems::electrostatics::{
 };
 use triboflow_systems::renumber::track;
 use triboflow_systems::state::{Column, ContactEvents, Particles, SpeciesTable, Walls};
+use triboflow_systems::{Params, StepSet};
 
 /// Registers `condenser_charging`, `coulomb_cutoff`, `image_force`, `coulomb_column` and
 /// `initial_charge`.
@@ -36,53 +36,6 @@ impl SystemPlugin for CondenserCharging {
         V' = (z_pp/eps0)(q_j/A_j - q_i/A_i) particle-particle, V' = -(xi z_pw/eps0) q_i/A_i particle-conducting wall (charge\n\
         booked to ground); non-conducting walls exchange no charge. Timing per_collision (dS = S_m at contact end) or\n\
         incremental (dS = area gain). Optional breakdown cap |q|/A <= sigma_max and relaxation q exp(-dt/tau). Must run every step.";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "k_s",
-            unit: "C/(m^2 V)",
-            doc: "charge transfer coefficient",
-        },
-        ParamDoc {
-            name: "z_pp",
-            unit: "m",
-            doc: "particle-particle cut-off gap",
-        },
-        ParamDoc {
-            name: "z_pw",
-            unit: "m",
-            doc: "particle-wall cut-off gap",
-        },
-        ParamDoc {
-            name: "xi",
-            unit: "-",
-            doc: "wall factor of the particle-wall induced potential",
-        },
-        ParamDoc {
-            name: "timing",
-            unit: "-",
-            doc: "PerCollision (on contact end, dS = S_m) or Incremental (on area gains); aliases per_collision, incremental",
-        },
-        ParamDoc {
-            name: "breakdown",
-            unit: "-",
-            doc: "cap the surface charge density at sigma_max (air breakdown)",
-        },
-        ParamDoc {
-            name: "sigma_max",
-            unit: "C/m^2",
-            doc: "breakdown surface charge density (with breakdown: true)",
-        },
-        ParamDoc {
-            name: "relaxation_time",
-            unit: "s",
-            doc: "charge relaxation time tau (null: none)",
-        },
-        ParamDoc {
-            name: "area_scale",
-            unit: "-",
-            doc: "extra factor on contact areas (the softened-stiffness correction f^0.4 is applied by itself)",
-        },
-    ];
     const REQUIRES: &'static [&'static str] = &["hertz_mindlin"];
     fn validate(&self) -> Result<(), String> {
         CondenserCharging::validate(self)
@@ -163,22 +116,15 @@ impl SystemPlugin for CoulombCutoff {
     const DOC: &'static str = "Coulomb forces between point charges at the particle centres, F_ij = q_i q_j/(4 pi eps0 r^2) n_ij (force on j,\n\
         repulsive for like charges), direct truncation at r < r_c; own half Verlet list with skin over a cell grid.\n\
         Multi-rate: with `every: k` the forces are recomputed every k steps and the stored force is applied on every step.";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "cutoff",
-            unit: "-/m",
-            doc: "Radii(k): r_c = k x the largest particle radius (default Radii(10.0)); Absolute(r_c in m)",
-        },
-        ParamDoc {
-            name: "skin_fraction",
-            unit: "-",
-            doc: "Verlet skin of the Coulomb list as a fraction of r_c",
-        },
-    ];
     fn validate(&self) -> Result<(), String> {
         CoulombCutoff::validate(self)
     }
     fn install(&self, ctx: &mut Install) -> Result<()> {
+        let kernel = self
+            .kernel
+            .select()
+            .map_err(|m| anyhow::anyhow!("coulomb_cutoff: {m}"))?;
+        ctx.world.insert_resource(kernel);
         let rc = self.cutoff.resolve(max_radius(ctx));
         ctx.world
             .insert_resource(CoulombState::new(rc, self.skin_fraction * rc, ctx.every()));
@@ -194,11 +140,6 @@ impl SystemPlugin for ImageForce {
     const STEP: StepSet = StepSet::Electrostatics;
     const DOC: &'static str = "Image force of every conducting wall on a charged particle at centre-to-wall distance s < r_c:\n\
         |F| = q^2/(4 pi eps0 (2 s)^2) towards the wall. Multi-rate like coulomb_cutoff (`every: k`).";
-    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
-        name: "cutoff",
-        unit: "-/m",
-        doc: "Radii(k) (default Radii(10.0)) or Absolute(m): cut-off on s",
-    }];
     fn validate(&self) -> Result<(), String> {
         ImageForce::validate(self)
     }
@@ -221,38 +162,6 @@ impl SystemPlugin for CoulombColumn {
         grounded open_margin column widths beyond the particles; short range F = q_i q_j/(4 pi eps0 r^2) [erfc(a r) +\n\
         2 a r/sqrt(pi) exp(-a^2 r^2)], a = 1/(sqrt(2) sigma), for pairs and wall images within r_s. Multi-rate (`every: k`).\n\
         Method and errors: docs/electrostatics.md.";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "mesh_spacing",
-            unit: "-/m",
-            doc: "mesh spacing h: Radii(k) = k x the largest particle radius (default Radii(1.0)); Absolute(m)",
-        },
-        ParamDoc {
-            name: "short_range",
-            unit: "-/m",
-            doc: "short-range radius r_s: Radii(k) (default Radii(6.0)) or Absolute(m)",
-        },
-        ParamDoc {
-            name: "split",
-            unit: "-",
-            doc: "xi = r_s/(sqrt(2) sigma) (default 3: neglected short-range force < 4.4e-4 of Coulomb at r_s)",
-        },
-        ParamDoc {
-            name: "assignment",
-            unit: "-",
-            doc: "charge assignment / field interpolation: Cic (2nd order) or Tsc (3rd order, default)",
-        },
-        ParamDoc {
-            name: "open_margin",
-            unit: "column widths",
-            doc: "distance of the grounded face of an open side beyond the outermost particle (default 1.0)",
-        },
-        ParamDoc {
-            name: "skin_fraction",
-            unit: "-",
-            doc: "Verlet skin of the short-range list as a fraction of r_s (default 0.1)",
-        },
-    ];
     fn validate(&self) -> Result<(), String> {
         CoulombColumn::validate(self)
     }
@@ -285,12 +194,14 @@ impl SystemPlugin for CoulombColumn {
 /// `initial_charge`: sets every particle's charge once, when the run starts (a resumed run keeps
 /// its checkpointed charges): `odd_ids` \[C\] on particles with odd ids, `even_ids` \[C\] on even ids
 /// (the benchmark's +-1e-12 C). Overrides a `charge` column of the particle CSV.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct InitialCharge {
-    /// Charge of the particles with odd ids \[C\].
+    /// Charge of the particles with an odd id.
+    #[param(unit = "C", finite)]
     pub odd_ids: f64,
-    /// Charge of the particles with even ids \[C\].
+    /// Charge of the particles with an even id.
+    #[param(unit = "C", finite)]
     pub even_ids: f64,
 }
 
@@ -299,25 +210,6 @@ impl SystemPlugin for InitialCharge {
     const STEP: StepSet = StepSet::ChargeTransfer;
     const DOC: &'static str = "Sets the particle charges once at the start: odd_ids on odd particle ids, even_ids on even ids\n\
         (overrides the particle file's charges; no per-step work).";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "odd_ids",
-            unit: "C",
-            doc: "charge of particles with an odd id",
-        },
-        ParamDoc {
-            name: "even_ids",
-            unit: "C",
-            doc: "charge of particles with an even id",
-        },
-    ];
-    fn validate(&self) -> Result<(), String> {
-        if self.odd_ids.is_finite() && self.even_ids.is_finite() {
-            Ok(())
-        } else {
-            Err("`odd_ids` and `even_ids` must be finite [C]".into())
-        }
-    }
     fn install(&self, ctx: &mut Install) -> Result<()> {
         let mut p = ctx.world.resource_mut::<Particles>();
         for k in 0..p.len() {

@@ -1,12 +1,11 @@
 //! Core DEM systems: neighbour search, Hertz-Mindlin contacts, gravity, integration, diagnostics.
 
 use crate::hooks::{Observable, Observables, sample};
-use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
+use crate::registry::{Install, Registry, SystemPlugin};
 use anyhow::Result;
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
-use triboflow_systems::StepSet;
 use triboflow_systems::contact::{
     ContactModel, HertzMindlinParams, PairConstants, WallContactHistory, hertz_mindlin,
 };
@@ -15,6 +14,7 @@ use triboflow_systems::integrate::leapfrog;
 use triboflow_systems::neighbour::{CellOrder, NeighbourList, neighbour_grid};
 use triboflow_systems::renumber::track;
 use triboflow_systems::state::*;
+use triboflow_systems::{Params, StepSet};
 
 pub fn register(r: &mut Registry) {
     r.register::<NeighbourGrid>()
@@ -81,13 +81,16 @@ fn add_agglomerate_observables(ctx: &mut Install) {
 }
 
 /// `neighbour_grid` parameters.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct NeighbourGrid {
-    /// Verlet skin \[m\]; default 0.1 of the smallest particle diameter.
+    /// Verlet skin; `None`: 0.1 of the smallest particle diameter.
+    #[param(unit = "m", above = 0.0)]
     pub skin: Option<f64>,
-    /// Renumber the particles in cell order at the first list build at least this many steps
-    /// after the previous renumbering, and on the first step \[steps\]; `None`: input order.
+    /// Renumber the particles in cell order (memory locality) at the first list build at least
+    /// this many steps after the previous renumbering, and on the first step; `None`: keep the
+    /// input order.
+    #[param(unit = "steps", min = 1)]
     pub sort_every: Option<u64>,
 }
 
@@ -96,25 +99,6 @@ impl SystemPlugin for NeighbourGrid {
     const STEP: StepSet = StepSet::NeighbourGrid;
     const DOC: &'static str = "Cell grid (cells of 2 R_max + skin) and half Verlet list of pairs closer than R_i + R_j + skin,\n\
         rebuilt when a particle moved more than skin/2 since the last build; carries the contact history.";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "skin",
-            unit: "m",
-            doc: "Verlet skin (null: 0.1 x smallest diameter)",
-        },
-        ParamDoc {
-            name: "sort_every",
-            unit: "steps",
-            doc: "renumber the particles in cell order (memory locality) at the first list build this many steps after the last renumbering, and on the first step (null: keep the input order)",
-        },
-    ];
-    fn validate(&self) -> Result<(), String> {
-        match (self.skin, self.sort_every) {
-            (Some(s), _) if s <= 0.0 => Err(format!("skin must be > 0 [m], got {s}")),
-            (_, Some(0)) => Err("sort_every must be >= 1 [steps], got 0".into()),
-            _ => Ok(()),
-        }
-    }
     fn install(&self, ctx: &mut Install) -> Result<()> {
         let p = ctx.world.resource::<Particles>();
         let r_min = p.radius.iter().cloned().fold(f64::INFINITY, f64::min);
@@ -138,32 +122,9 @@ impl SystemPlugin for HertzMindlinParams {
     const STEP: StepSet = StepSet::ContactForces;
     const DOC: &'static str = "Hertz normal force F_n = (4/3) E* sqrt(R*) delta^1.5 (optional Tsuji damping from a restitution e),\n\
         Mindlin-Deresiewicz incremental tangential spring k_t = 8 G* a capped at mu F_n; particle-particle and particle-wall.";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "restitution",
-            unit: "-",
-            doc: "coefficient of restitution for Tsuji damping (null: elastic)",
-        },
-        ParamDoc {
-            name: "tangential_damping_ratio",
-            unit: "-",
-            doc: "eta_t / eta_n (only with a restitution)",
-        },
-    ];
     /// The integrator completes the contact forces (pass 2 reaches it through the force contract,
     /// `triboflow_systems::forces`): `integration` or a system that stands in for it.
     const REQUIRES: &'static [&'static str] = &["neighbour_grid", "integration"];
-    fn validate(&self) -> Result<(), String> {
-        if let Some(e) = self.restitution
-            && !(e > 0.0 && e <= 1.0)
-        {
-            return Err(format!("restitution must be in (0, 1], got {e}"));
-        }
-        if self.tangential_damping_ratio < 0.0 {
-            return Err("tangential_damping_ratio must be >= 0".into());
-        }
-        Ok(())
-    }
     fn install(&self, ctx: &mut Install) -> Result<()> {
         let model = ContactModel::new(
             self,
@@ -183,30 +144,18 @@ impl SystemPlugin for HertzMindlinParams {
 }
 
 /// `gravity` parameters.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct GravityParams {
-    /// Acceleration g [m/s^2].
+    /// Gravitational acceleration g (x, y, z).
+    #[param(unit = "m/s^2", default = (0.0, -9.81, 0.0))]
     pub acceleration: (f64, f64, f64),
-}
-
-impl Default for GravityParams {
-    fn default() -> Self {
-        GravityParams {
-            acceleration: (0.0, -9.81, 0.0),
-        }
-    }
 }
 
 impl SystemPlugin for GravityParams {
     const NAME: &'static str = "gravity";
     const STEP: StepSet = StepSet::BodyForces;
     const DOC: &'static str = "Uniform gravity: body acceleration g applied by the integrator (F = m g, no per-step pass).";
-    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
-        name: "acceleration",
-        unit: "m/s^2",
-        doc: "g vector",
-    }];
     fn install(&self, ctx: &mut Install) -> Result<()> {
         ctx.world
             .insert_resource(Gravity(DVec3::from(self.acceleration)));
@@ -215,7 +164,7 @@ impl SystemPlugin for GravityParams {
 }
 
 /// `integration` parameters (none).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct Integration {}
 
@@ -223,7 +172,6 @@ impl SystemPlugin for Integration {
     const NAME: &'static str = "integration";
     const STEP: StepSet = StepSet::Integration;
     const DOC: &'static str = "Leapfrog (velocity Verlet): v += dt (F/m + g), x += dt v, omega += dt T/I; quasi-2D constraint; resets forces.";
-    const PARAMS: &'static [ParamDoc] = &[];
     fn install(&self, ctx: &mut Install) -> Result<()> {
         if ctx.every() != 1 {
             anyhow::bail!("integration must run on every step (every: 1)");
@@ -234,10 +182,12 @@ impl SystemPlugin for Integration {
 }
 
 /// `diagnostics` parameters.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct Diagnostics {
-    /// Sampling interval \[s\] of simulated time; overrides `every` when set.
+    /// Sampling interval in simulated time; overrides the entry's `every` when set (`None`:
+    /// every `every` steps).
+    #[param(unit = "s", above = 0.0)]
     pub interval: Option<f64>,
 }
 
@@ -245,17 +195,6 @@ impl SystemPlugin for Diagnostics {
     const NAME: &'static str = "diagnostics";
     const STEP: StepSet = StepSet::Diagnostics;
     const DOC: &'static str = "Samples one row of timeseries.csv (every observable of the run) and refreshes the entity mirror.";
-    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
-        name: "interval",
-        unit: "s",
-        doc: "sampling interval (null: the entry's `every` steps)",
-    }];
-    fn validate(&self) -> Result<(), String> {
-        match self.interval {
-            Some(i) if i <= 0.0 => Err(format!("interval must be > 0 [s], got {i}")),
-            _ => Ok(()),
-        }
-    }
     fn install(&self, ctx: &mut Install) -> Result<()> {
         let k = match self.interval {
             Some(interval) => ((interval / ctx.world.resource::<Clock>().dt).round() as u64).max(1),

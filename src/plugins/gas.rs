@@ -2,7 +2,7 @@
 //! `triboflow_systems::gas`), the gas-field VTK writer and the minimum-fluidization analysis
 //! behind `triboflow umf RUN_DIR`.
 
-use crate::registry::{Install, ParamDoc, Registry, SystemPlugin};
+use crate::registry::{Install, Registry, SystemPlugin};
 use anyhow::{Context, Result, bail};
 use bevy_ecs::prelude::World;
 use std::fmt::Write as _;
@@ -27,22 +27,7 @@ impl SystemPlugin for PorosityParams {
         cloud-in-cell weights summing to 1 (conservative), eps = 1 - sum w V_sphere/(dx dy D) (quasi-2D: D = depth),\n\
         or the Hoomans mapping eps = 1 - 2/sqrt(pi sqrt3) (1 - eps_2D)^1.5 of the disc-area fraction; the gas sees\n\
         max(eps, min_porosity). Runs at the gas period (leave `every` at 1).";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "mapping",
-            unit: "-",
-            doc: "Volume (sum V/(dx dy D)) or Hoomans (quasi-2D only)",
-        },
-        ParamDoc {
-            name: "min_porosity",
-            unit: "-",
-            doc: "lower bound of the porosity the gas sees",
-        },
-    ];
     const REQUIRES: &'static [&'static str] = &["gas"];
-    fn validate(&self) -> Result<(), String> {
-        PorosityParams::validate(self)
-    }
     fn install(&self, ctx: &mut Install) -> Result<()> {
         if ctx.every() != 1 {
             bail!("porosity runs at the gas steps: set `every` on the `gas` entry, not here");
@@ -65,18 +50,6 @@ impl SystemPlugin for DiFeliceParams {
         chi = 3.7 - 0.65 exp(-(1.5 - log10 Re)^2/2), Re = rho_g d eps |u-v|/mu_g, plus f_p = -V_p grad p (model A);\n\
         eps, u, rho_g, grad p interpolated to the particle. Recomputed at each gas step with the drag implicit in\n\
         the gas momentum (equal and opposite source: momentum balances to round-off), added on every DEM step.";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "pressure_gradient_force",
-            unit: "-",
-            doc: "apply f_p = -V_p grad p (model A)",
-        },
-        ParamDoc {
-            name: "two_way",
-            unit: "-",
-            doc: "the gas feels the drag (false: one-way coupling)",
-        },
-    ];
     const REQUIRES: &'static [&'static str] = &["gas"];
     fn install(&self, ctx: &mut Install) -> Result<()> {
         if ctx.every() != 1 {
@@ -109,63 +82,6 @@ impl SystemPlugin for GasParams {
         sub-steps when the porosity field raises the acoustic bound), drag implicit. Inlet at the base with\n\
         superficial velocity v_g (mass flux rho v_g, constant or a piecewise-linear schedule), outlet at the top at p0,\n\
         no-slip or free-slip side walls.";
-    const PARAMS: &'static [ParamDoc] = &[
-        ParamDoc {
-            name: "cells",
-            unit: "-",
-            doc: "(nx, ny, nz) gas cells; nz = 1 in quasi-2D",
-        },
-        ParamDoc {
-            name: "inlet_velocity",
-            unit: "m/s",
-            doc: "superficial inlet velocity v_g (without a schedule)",
-        },
-        ParamDoc {
-            name: "schedule",
-            unit: "(s, m/s)",
-            doc: "piecewise-linear v_g(t) as [(t, v_g), ...]; empty: constant",
-        },
-        ParamDoc {
-            name: "side_walls",
-            unit: "-",
-            doc: "NoSlip or FreeSlip for the tangential gas velocity",
-        },
-        ParamDoc {
-            name: "cfl",
-            unit: "-",
-            doc: "acoustic Courant number that sets the gas period when every = 1",
-        },
-        ParamDoc {
-            name: "substeps",
-            unit: "-",
-            doc: "acoustic sub-steps per gas (coupling) step, particles frozen during them",
-        },
-        ParamDoc {
-            name: "max_gas_speed",
-            unit: "m/s",
-            doc: "gas speed bound added to c when choosing the period",
-        },
-        ParamDoc {
-            name: "molar_mass",
-            unit: "kg/mol",
-            doc: "M of the ideal gas",
-        },
-        ParamDoc {
-            name: "temperature",
-            unit: "K",
-            doc: "T (isothermal)",
-        },
-        ParamDoc {
-            name: "viscosity",
-            unit: "Pa s",
-            doc: "mu_g",
-        },
-        ParamDoc {
-            name: "outlet_pressure",
-            unit: "Pa",
-            doc: "p0 at the outlet",
-        },
-    ];
     fn validate(&self) -> Result<(), String> {
         GasParams::validate(self)
     }

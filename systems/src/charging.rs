@@ -36,6 +36,7 @@
 //! Conservation: sum(q) + to_ground + dissipated is constant to round-off.
 
 use crate::EPSILON_0;
+use crate::Params;
 use crate::contact::WallContactHistory;
 use crate::neighbour::NeighbourList;
 use crate::state::{Clock, ContactEvents, Particles, Partner, Walls};
@@ -55,46 +56,40 @@ pub enum ChargingTiming {
 }
 
 /// Parameters of the `condenser_charging` system (also the resource it runs with).
-#[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct CondenserCharging {
-    /// Charge transfer coefficient k_s [C m^-2 V^-1].
+    /// Charge transfer coefficient k_s.
+    #[param(unit = "C/(m^2 V)", default = 1e-4, above = 0.0)]
     pub k_s: f64,
-    /// Particle-particle cut-off gap z_pp \[m\].
+    /// Particle-particle cut-off gap z_pp.
+    #[param(unit = "m", default = 260e-9, above = 0.0)]
     pub z_pp: f64,
-    /// Particle-wall cut-off gap z_pw \[m\].
+    /// Particle-wall cut-off gap z_pw.
+    #[param(unit = "m", default = 130e-9, above = 0.0)]
     pub z_pw: f64,
-    /// Wall factor xi [-] of the particle-conducting wall induced potential.
+    /// Wall factor xi of the particle-conducting wall induced potential.
+    #[param(unit = "-", default = 2.0, above = 0.0)]
     pub xi: f64,
-    /// `PerCollision` (default; alias `per_collision`) or `Incremental` (alias `incremental`).
+    /// `PerCollision` (on contact end, dS = S_m; alias `per_collision`) or `Incremental` (on
+    /// area gains; alias `incremental`).
+    #[param(unit = "-", default = ChargingTiming::PerCollision)]
     pub timing: ChargingTiming,
     /// Apply the air-breakdown cap |q|/A <= sigma_max.
+    #[param(unit = "-", default = false)]
     pub breakdown: bool,
-    /// Breakdown surface charge density sigma_max [C/m^2] (used when `breakdown`).
+    /// Breakdown surface charge density sigma_max (used with `breakdown: true`, then > 0).
+    #[param(unit = "C/m^2", default = 2.7e-5)]
     pub sigma_max: f64,
-    /// Charge relaxation time tau \[s\]; `None` = no relaxation.
+    /// Charge relaxation time tau; `None`: no relaxation.
+    #[param(unit = "s", default = None, above = 0.0)]
     pub relaxation_time: Option<f64>,
-    /// Extra factor [-] on every contact area before the transfer (default 1). With a softened
-    /// stiffness (scenario `stiffness_factor` f < 1) the `condenser_charging` system multiplies it
-    /// by f^(2/5) by itself, which restores the real-modulus areas of impacts (the peak Hertz
+    /// Extra factor on every contact area before the transfer. With a softened stiffness
+    /// (scenario `stiffness_factor` f < 1) the `condenser_charging` system multiplies it by
+    /// f^(2/5) by itself, which restores the real-modulus areas of impacts (the peak Hertz
     /// contact area of an impact at a given speed scales as E*^(-2/5)).
+    #[param(unit = "-", default = 1.0, above = 0.0)]
     pub area_scale: f64,
-}
-
-impl Default for CondenserCharging {
-    fn default() -> Self {
-        CondenserCharging {
-            k_s: 1e-4,
-            z_pp: 260e-9,
-            z_pw: 130e-9,
-            xi: 2.0,
-            timing: ChargingTiming::PerCollision,
-            breakdown: false,
-            sigma_max: 2.7e-5,
-            relaxation_time: None,
-            area_scale: 1.0,
-        }
-    }
 }
 
 /// Where charge that left the particles went. Persisted in checkpoints.
@@ -120,31 +115,13 @@ pub fn surface_area(radius: f64) -> f64 {
 }
 
 impl CondenserCharging {
-    /// Checks the parameters; the message names the field.
+    /// The check the ranges of [`Params`] cannot state: `sigma_max` > 0 when `breakdown` is on
+    /// (the message names the field).
     pub fn validate(&self) -> Result<(), String> {
-        let positive = [
-            ("k_s", self.k_s),
-            ("z_pp", self.z_pp),
-            ("z_pw", self.z_pw),
-            ("xi", self.xi),
-            ("area_scale", self.area_scale),
-        ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("`{name}` must be finite and > 0, got {v}"));
-            }
-        }
         if self.breakdown && !(self.sigma_max.is_finite() && self.sigma_max > 0.0) {
             return Err(format!(
-                "`sigma_max` must be finite and > 0, got {}",
+                "sigma_max must be finite and > 0 [C/m^2] with breakdown: true, got {}",
                 self.sigma_max
-            ));
-        }
-        if let Some(tau) = self.relaxation_time
-            && !(tau.is_finite() && tau > 0.0)
-        {
-            return Err(format!(
-                "`relaxation_time` must be > 0 (or None), got {tau}"
             ));
         }
         Ok(())
@@ -777,7 +754,14 @@ mod tests {
             z_pw: -1.0,
             ..Default::default()
         };
-        assert!(m.validate().unwrap_err().contains("z_pw"));
-        assert!(CondenserCharging::default().validate().is_ok());
+        assert!(m.check_ranges().unwrap_err().contains("z_pw"));
+        let m = CondenserCharging {
+            breakdown: true,
+            sigma_max: 0.0,
+            ..Default::default()
+        };
+        assert!(m.validate().unwrap_err().contains("sigma_max"));
+        let m = CondenserCharging::default();
+        assert!(m.check_ranges().is_ok() && m.validate().is_ok());
     }
 }

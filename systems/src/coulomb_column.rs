@@ -52,6 +52,7 @@
 //! by line): the forces are bit-identical on any thread count.
 
 use crate::EPSILON_0;
+use crate::Params;
 use crate::electrostatics::{CHUNK, COULOMB_CONSTANT, CoulombList, Cutoff, due};
 use crate::parallel::thread_share;
 use crate::renumber::{Permutation, Renumber};
@@ -116,57 +117,41 @@ impl Assignment {
 }
 
 /// Parameters of the `coulomb_column` system.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct CoulombColumn {
     /// Mesh spacing h: `Radii(k)` (k x the largest particle radius) or `Absolute(metres)`; the
     /// number of cells along an axis is rounded up to one with no prime factor above 5 (fast
     /// transforms), so between two parallel conducting walls the spacing is at most h.
+    #[param(unit = "-/m", default = Cutoff::Radii(1.0))]
     pub mesh_spacing: Cutoff,
-    /// Short-range radius r_s (`Radii` or `Absolute`).
+    /// Short-range radius r_s: `Radii(k)` or `Absolute(metres)`.
+    #[param(unit = "-/m", default = Cutoff::Radii(6.0))]
     pub short_range: Cutoff,
-    /// xi = r_s / (sqrt(2) sigma): the Gaussian width sigma of the split follows from r_s.
+    /// xi = r_s / (sqrt(2) sigma): the Gaussian width sigma of the split follows from r_s (3: the
+    /// neglected short-range force is below 4.4e-4 of Coulomb's at r_s).
+    #[param(unit = "-", default = 3.0, above = 0.0)]
     pub split: f64,
-    /// Assignment / interpolation scheme.
+    /// Charge assignment / field interpolation: `Cic` (2nd order) or `Tsc` (3rd order).
+    #[param(unit = "-", default = Assignment::Tsc)]
     pub assignment: Assignment,
-    /// Distance of the grounded face of an open side beyond the outermost particle, in column
-    /// widths.
+    /// Distance of the grounded face of an open side beyond the outermost particle.
+    #[param(unit = "column widths", default = 1.0, above = 0.0)]
     pub open_margin: f64,
     /// Verlet skin of the short-range list as a fraction of r_s.
+    #[param(unit = "-", default = 0.1, above = 0.0)]
     pub skin_fraction: f64,
 }
 
-impl Default for CoulombColumn {
-    fn default() -> Self {
-        CoulombColumn {
-            mesh_spacing: Cutoff::Radii(1.0),
-            short_range: Cutoff::Radii(6.0),
-            split: 3.0,
-            assignment: Assignment::Tsc,
-            open_margin: 1.0,
-            skin_fraction: 0.1,
-        }
-    }
-}
-
 impl CoulombColumn {
+    /// The checks the ranges of [`Params`] cannot state: the lengths inside their enums.
     pub fn validate(&self) -> Result<(), String> {
         self.mesh_spacing
             .validate()
             .map_err(|m| m.replace("`cutoff`", "`mesh_spacing`"))?;
         self.short_range
             .validate()
-            .map_err(|m| m.replace("`cutoff`", "`short_range`"))?;
-        for (name, v) in [
-            ("split", self.split),
-            ("open_margin", self.open_margin),
-            ("skin_fraction", self.skin_fraction),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("`{name}` must be finite and > 0, got {v}"));
-            }
-        }
-        Ok(())
+            .map_err(|m| m.replace("`cutoff`", "`short_range`"))
     }
 }
 

@@ -25,21 +25,48 @@
 use bevy_ecs::schedule::SystemSet;
 use serde::{Deserialize, Serialize};
 
-pub mod charging;
+// The modules in the order of the step. First the state every phase works on, and the
+// contract through which the forces reach the integrator:
 pub mod components;
-pub mod contact;
-pub mod coulomb_column;
-pub mod diagnostics;
-pub mod electrostatics;
 pub mod forces;
-pub mod gas;
-pub mod integrate;
-pub mod neighbour;
 pub mod parallel;
+pub mod params;
 pub mod renumber;
 pub mod state;
 
+// 1. neighbour grid
+pub mod cell_grid;
+pub mod neighbour;
+
+// 2. contact forces
+pub mod contact;
+
+// 3. charge transfer
+pub mod charging;
+
+// 4. Coulomb and image forces (cut-off sum with image charges; the whole grounded column)
+pub mod coulomb_column;
+pub mod electrostatics;
+
+// 5.-6. drag coupling and the gas update
+pub mod gas;
+
+// 7. body forces: gravity is the acceleration `state::Gravity`, applied by the integrator; user
+// force fields are plug-ins (examples/plugins).
+
+// 8. integration
+pub mod integrate;
+
+// 9. diagnostics
+pub mod diagnostics;
+
 pub use glam::DVec3;
+pub use params::{ParamDoc, Params};
+/// `#[derive(Params)]`: see [`params`] and the derive's crate docs.
+pub use triboflow_params_derive::Params;
+
+// The derive's code names this crate `::triboflow_systems`, here too.
+extern crate self as triboflow_systems;
 
 /// The ordered phases of one DEM step (see the crate docs).
 #[derive(

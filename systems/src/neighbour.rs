@@ -20,6 +20,7 @@
 //! With `sort_every` set, a build also renumbers the particles in cell order first (as LAMMPS's
 //! `atom_modify sort`), so that neighbours sit close in memory: see [`crate::renumber`].
 
+use crate::cell_grid::CellGrid;
 use crate::parallel::{CHUNK, map_chunks};
 use crate::renumber::{Permutation, renumber_world};
 use crate::state::{Clock, Particles};
@@ -143,7 +144,7 @@ impl NeighbourList {
     /// pairs that were already listed.
     pub fn rebuild(&mut self, p: &Particles) {
         let n = p.len();
-        let grid = CellGrid::new(p, self.cell_size(p));
+        let grid = CellGrid::new(&p.position, self.cell_size(p));
         let skin = self.skin;
         let old_valid = self.row_start.len() == n + 1;
         let (old_start, old_partner, old_history) = (&self.row_start, &self.partner, &self.history);
@@ -301,101 +302,6 @@ pub(crate) fn row_pairs(row_start: &[u32]) -> impl Iterator<Item = (usize, usize
         .flat_map(|(i, w)| (w[0] as usize..w[1] as usize).map(move |k| (i, k)))
 }
 
-/// A uniform cell grid over the particles' bounding box, particles sorted by cell.
-pub struct CellGrid {
-    origin: DVec3,
-    inv_cell: f64,
-    dims: [usize; 3],
-    cell_start: Vec<u32>,
-    items: Vec<u32>,
-}
-
-impl CellGrid {
-    /// Bins the particle centres into cells of size at least `cell` \[m\] (enlarged when the
-    /// bounding box would need more than 8 n + 64 cells, e.g. after a particle escaped).
-    pub fn new(p: &Particles, cell: f64) -> Self {
-        let n = p.len();
-        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-        for x in &p.position {
-            lo = lo.min(*x);
-            hi = hi.max(*x);
-        }
-        if n == 0 {
-            lo = DVec3::ZERO;
-            hi = DVec3::ZERO;
-        }
-        let extent = hi - lo;
-        let mut cell = cell.max(1e-300);
-        let count = |c: f64| -> [usize; 3] {
-            [0, 1, 2].map(|k| ((extent[k] / c).floor() as usize + 1).max(1))
-        };
-        let mut dims = count(cell);
-        while dims[0] * dims[1] * dims[2] > 8 * n + 64 {
-            cell *= 1.5;
-            dims = count(cell);
-        }
-        let inv_cell = 1.0 / cell;
-        let mut grid = CellGrid {
-            origin: lo,
-            inv_cell,
-            dims,
-            cell_start: vec![0; dims[0] * dims[1] * dims[2] + 1],
-            items: vec![0; n],
-        };
-        let cells: Vec<usize> = p
-            .position
-            .iter()
-            .map(|x| grid.cell_of(grid.coords(*x)))
-            .collect();
-        for &c in &cells {
-            grid.cell_start[c + 1] += 1;
-        }
-        for c in 0..grid.cell_start.len() - 1 {
-            grid.cell_start[c + 1] += grid.cell_start[c];
-        }
-        let mut fill = grid.cell_start.clone();
-        for (i, &c) in cells.iter().enumerate() {
-            grid.items[fill[c] as usize] = i as u32;
-            fill[c] += 1;
-        }
-        grid
-    }
-
-    /// The particle indices in cell order (cells x-fastest, then y, then z; index order within
-    /// a cell).
-    pub fn cell_order(self) -> Vec<u32> {
-        self.items
-    }
-
-    fn coords(&self, x: DVec3) -> [usize; 3] {
-        let r = (x - self.origin) * self.inv_cell;
-        [0, 1, 2].map(|k| (r[k].max(0.0) as usize).min(self.dims[k] - 1))
-    }
-
-    fn cell_of(&self, c: [usize; 3]) -> usize {
-        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
-    }
-
-    /// Calls `f(j)` for every particle j in the 27 (9 in a flat grid) cells around `x`.
-    pub fn for_each_near(&self, x: DVec3, mut f: impl FnMut(usize)) {
-        let c = self.coords(x);
-        let range = |k: usize| c[k].saturating_sub(1)..=(c[k] + 1).min(self.dims[k] - 1);
-        for cz in range(2) {
-            for cy in range(1) {
-                let row = self.cell_of([0, cy, cz]);
-                let (a, b) = (
-                    row + c[0].saturating_sub(1),
-                    row + (c[0] + 1).min(self.dims[0] - 1),
-                );
-                for &j in &self.items[self.cell_start[a] as usize..self.cell_start[b + 1] as usize]
-                {
-                    f(j as usize);
-                }
-            }
-        }
-    }
-}
-
 /// System: renumbers the particles in cell order when due ([`CellOrder`]), then rebuilds the
 /// neighbour list when needed (always after a renumbering, so the list follows the new order).
 pub fn neighbour_grid(world: &mut World) {
@@ -407,7 +313,7 @@ pub fn neighbour_grid(world: &mut World) {
     if let Some(order) = world.get_resource::<CellOrder>()
         && order.due(step, rebuild)
     {
-        let perm = Permutation::new(CellGrid::new(p, list.cell_size(p)).cell_order());
+        let perm = Permutation::new(CellGrid::new(&p.position, list.cell_size(p)).cell_order());
         renumber_world(world, &perm);
         world.resource_mut::<CellOrder>().last = Some(step);
     } else if !rebuild {

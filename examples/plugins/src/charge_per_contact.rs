@@ -18,41 +18,22 @@ use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
 use triboflow::systems::StepSet;
 use triboflow::systems::state::{ContactEvents, Particles, Partner};
-use triboflow::{Install, ParamDoc, SystemPlugin};
+use triboflow::{Install, Params, SystemPlugin};
 
 /// `charge_per_contact` parameters.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct ChargePerContact {
-    /// Charge moved per ended contact, dq \[C\].
+    /// Charge dq moved per ended contact.
+    #[param(unit = "C", default = 1e-16, min = 0.0)]
     pub charge: f64,
-}
-
-impl Default for ChargePerContact {
-    fn default() -> Self {
-        ChargePerContact { charge: 1e-16 }
-    }
 }
 
 impl SystemPlugin for ChargePerContact {
     const NAME: &'static str = "charge_per_contact";
     const STEP: StepSet = StepSet::ChargeTransfer;
     const DOC: &'static str = "Fixed charge per ended particle-particle contact: q_high -= dq, q_low += dq (high/low work function).";
-    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
-        name: "charge",
-        unit: "C",
-        doc: "charge dq moved per ended contact (>= 0)",
-    }];
     const REQUIRES: &'static [&'static str] = &["hertz_mindlin"];
-    fn validate(&self) -> Result<(), String> {
-        if !(self.charge.is_finite() && self.charge >= 0.0) {
-            return Err(format!(
-                "charge must be a finite value >= 0 [C], got {}",
-                self.charge
-            ));
-        }
-        Ok(())
-    }
     fn install(&self, ctx: &mut Install) -> anyhow::Result<()> {
         ctx.world.resource_mut::<ContactEvents>().record_ends = true;
         let dq = self.charge;

@@ -17,10 +17,10 @@ use triboflow::systems::StepSet;
 use triboflow::systems::forces::StepForces;
 use triboflow::systems::neighbour::NeighbourList;
 use triboflow::systems::state::{Clock, Column, Gravity, HeldForces, Particles};
-use triboflow::{Install, ParamDoc, SystemPlugin};
+use triboflow::{Install, Params, SystemPlugin};
 
 /// `explicit_euler` parameters (none).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExplicitEuler {}
 
@@ -28,7 +28,6 @@ impl SystemPlugin for ExplicitEuler {
     const NAME: &'static str = "explicit_euler";
     const STEP: StepSet = StepSet::Integration;
     const DOC: &'static str = "Forward Euler (first order): x += dt v, then v += dt (F/m + g), omega += dt T/I; quasi-2D constraint; resets forces.";
-    const PARAMS: &'static [ParamDoc] = &[];
     const PROVIDES: &'static [&'static str] = &["integration"];
     fn install(&self, ctx: &mut Install) -> anyhow::Result<()> {
         if ctx.every() != 1 {

@@ -1,7 +1,10 @@
 //! Example plug-ins for triboflow, in a crate of their own: copy this folder, rename the crate,
 //! and add systems. Each plug-in is its parameter struct implementing
-//! [`triboflow::SystemPlugin`]; [`registry`] registers them beside the built-in systems, and
-//! `src/main.rs` is a `triboflow` binary that knows them (docs/PLUGIN_API.md).
+//! [`triboflow::SystemPlugin`], its parameters declared once on the fields with
+//! `#[derive(triboflow::Params)]` (a `///` doc, `#[param(unit = ..., default = ..., range)]`:
+//! the defaults, the list `triboflow systems` prints and the range checks follow from it);
+//! [`registry`] registers them beside the built-in systems, and `src/main.rs` is a `triboflow`
+//! binary that knows them (docs/PLUGIN_API.md).
 //!
 //! - [`uniform_field::UniformElectricField`] (`uniform_electric_field`): a body force F = q E,
 //!   written over ECS components;

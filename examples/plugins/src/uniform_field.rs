@@ -18,13 +18,14 @@ use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use triboflow::systems::StepSet;
 use triboflow::systems::components::{Charge, Force};
-use triboflow::{Install, ParamDoc, SystemPlugin};
+use triboflow::{Install, Params, SystemPlugin};
 
 /// Parameters of `uniform_electric_field`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct UniformElectricField {
-    /// Field E [V/m].
+    /// Field vector E (x, y, z).
+    #[param(unit = "V/m")]
     pub field: (f64, f64, f64),
 }
 
@@ -32,11 +33,6 @@ impl SystemPlugin for UniformElectricField {
     const NAME: &'static str = "uniform_electric_field";
     const STEP: StepSet = StepSet::BodyForces;
     const DOC: &'static str = "Uniform external electric field: F = q E on every particle.";
-    const PARAMS: &'static [ParamDoc] = &[ParamDoc {
-        name: "field",
-        unit: "V/m",
-        doc: "field vector E",
-    }];
 
     fn install(&self, ctx: &mut Install) -> anyhow::Result<()> {
         let e = DVec3::from(self.field);

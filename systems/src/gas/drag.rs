@@ -21,6 +21,7 @@
 //! added to the particles on every DEM step until the next gas step.
 
 use super::field::{ChunkDeposit, GasField, Nodes};
+use crate::Params;
 use crate::parallel::{CHUNK, thread_share};
 use crate::renumber::{Permutation, Renumber};
 use crate::state::{HeldForces, Particles};
@@ -30,23 +31,16 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Parameters of the `di_felice_drag` system.
-#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct DiFeliceParams {
     /// Apply the pressure-gradient force f_p = -V_p grad p (model A).
+    #[param(unit = "-", default = true)]
     pub pressure_gradient_force: bool,
     /// Give the gas the equal and opposite drag (two-way coupling); false: one-way (the gas does
     /// not feel the particles' drag, only their volume).
+    #[param(unit = "-", default = true)]
     pub two_way: bool,
-}
-
-impl Default for DiFeliceParams {
-    fn default() -> Self {
-        DiFeliceParams {
-            pressure_gradient_force: true,
-            two_way: true,
-        }
-    }
 }
 
 /// The gas forces on every particle of the last gas step, applied on every DEM step.

@@ -452,14 +452,10 @@ pub struct GasProperties {
     pub outlet_pressure: f64,
 }
 
+/// The defaults of the `gas` system's parameters (air at 293 K and 1 atm).
 impl Default for GasProperties {
     fn default() -> Self {
-        GasProperties {
-            molar_mass: 0.0288,
-            temperature: 293.0,
-            viscosity: 1.8e-5,
-            outlet_pressure: 101_325.0,
-        }
+        super::solver::GasParams::default().properties()
     }
 }
 

@@ -21,6 +21,7 @@
 //! The raw value is kept in `GasField::raw_porosity`.
 
 use super::field::{ChunkDeposit, GasField, Nodes};
+use crate::Params;
 use crate::parallel::map_chunks;
 use crate::state::Particles;
 use bevy_ecs::prelude::*;
@@ -37,33 +38,15 @@ pub enum PorosityMapping {
 }
 
 /// Parameters of the `porosity` system.
-#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Resource, Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct PorosityParams {
+    /// `Volume` (eps = 1 - sum V/(dx dy D)) or `Hoomans` (quasi-2D only).
+    #[param(unit = "-", default = PorosityMapping::Volume)]
     pub mapping: PorosityMapping,
-    /// Lower bound on the porosity the gas sees [-].
+    /// Lower bound of the porosity the gas sees.
+    #[param(unit = "-", default = 0.3, above = 0.0, below = 1.0)]
     pub min_porosity: f64,
-}
-
-impl Default for PorosityParams {
-    fn default() -> Self {
-        PorosityParams {
-            mapping: PorosityMapping::Volume,
-            min_porosity: 0.3,
-        }
-    }
-}
-
-impl PorosityParams {
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.min_porosity > 0.0 && self.min_porosity < 1.0) {
-            return Err(format!(
-                "min_porosity must be in (0, 1), got {}",
-                self.min_porosity
-            ));
-        }
-        Ok(())
-    }
 }
 
 /// Hoomans mapping of a 2D (area) porosity to a 3D one.

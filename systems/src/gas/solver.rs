@@ -51,6 +51,7 @@
 //! and pressure follow: the displaced gas is pushed out by the pressure it builds.
 
 use super::field::GasField;
+use crate::Params;
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
@@ -66,53 +67,46 @@ pub enum SideWalls {
 }
 
 /// Parameters of the `gas` system.
-#[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Resource, Clone, Debug, PartialEq, Serialize, Deserialize, Params)]
 #[serde(default, deny_unknown_fields)]
 pub struct GasParams {
-    /// Gas cells (nx, ny, nz); nz is ignored (1) in quasi-2D.
+    /// Gas cells (nx, ny, nz), at least (1, 2, 1); nz is ignored (1) in quasi-2D.
+    #[param(unit = "-", default = (10, 80, 1))]
     pub cells: (usize, usize, usize),
-    /// Superficial inlet velocity v_g [m/s] (when `schedule` is empty).
+    /// Superficial inlet velocity v_g (when `schedule` is empty).
+    #[param(unit = "m/s", default = 0.0, finite)]
     pub inlet_velocity: f64,
-    /// Piecewise-linear inlet schedule [(t \[s\], v_g [m/s])], times ascending; constant before the
+    /// Piecewise-linear inlet schedule [(t, v_g), ...], times ascending; constant before the
     /// first and after the last point. Empty: the constant `inlet_velocity`.
+    #[param(unit = "(s, m/s)")]
     pub schedule: Vec<(f64, f64)>,
-    /// Tangential condition on the side walls.
+    /// `NoSlip` or `FreeSlip` for the tangential gas velocity on the side walls.
+    #[param(unit = "-", default = SideWalls::NoSlip)]
     pub side_walls: SideWalls,
-    /// Acoustic Courant number used to choose the gas period when `every` is 1.
+    /// Acoustic Courant number that sets the gas period when `every` is 1 (explicit acoustic
+    /// step: at most 1).
+    #[param(unit = "-", default = 0.8, above = 0.0, max = 1.0)]
     pub cfl: f64,
-    /// Acoustic sub-steps per gas step: the particles' drag, porosity and forces are updated once
-    /// per gas step, the gas advances `substeps` times with them (frozen particle velocities) and
-    /// the particles get the drag of the sub-step-averaged gas velocity.
+    /// Acoustic sub-steps per gas (coupling) step: the particles' drag, porosity and forces are
+    /// updated once per gas step, the gas advances `substeps` times with them (frozen particle
+    /// velocities) and the particles get the drag of the sub-step-averaged gas velocity.
+    #[param(unit = "-", default = 1, min = 1)]
     pub substeps: u64,
-    /// Gas speed bound [m/s] added to c in the choice of the period.
+    /// Gas speed bound added to the sound speed c when choosing the period.
+    #[param(unit = "m/s", default = 5.0, min = 0.0)]
     pub max_gas_speed: f64,
-    /// Molar mass M [kg/mol].
+    /// Molar mass M of the ideal gas.
+    #[param(unit = "kg/mol", default = 0.0288, above = 0.0)]
     pub molar_mass: f64,
-    /// Temperature T \[K\].
+    /// Temperature T (isothermal).
+    #[param(unit = "K", default = 293.0, above = 0.0)]
     pub temperature: f64,
-    /// Viscosity mu_g [Pa s].
+    /// Dynamic viscosity mu_g.
+    #[param(unit = "Pa s", default = 1.8e-5, above = 0.0)]
     pub viscosity: f64,
-    /// Outlet pressure p0 \[Pa\].
+    /// Outlet pressure p0.
+    #[param(unit = "Pa", default = 101_325.0, above = 0.0)]
     pub outlet_pressure: f64,
-}
-
-impl Default for GasParams {
-    fn default() -> Self {
-        let g = super::field::GasProperties::default();
-        GasParams {
-            cells: (10, 80, 1),
-            inlet_velocity: 0.0,
-            schedule: Vec::new(),
-            side_walls: SideWalls::NoSlip,
-            cfl: 0.8,
-            substeps: 1,
-            max_gas_speed: 5.0,
-            molar_mass: g.molar_mass,
-            temperature: g.temperature,
-            viscosity: g.viscosity,
-            outlet_pressure: g.outlet_pressure,
-        }
-    }
 }
 
 impl GasParams {
@@ -125,7 +119,8 @@ impl GasParams {
         }
     }
 
-    /// Range checks (the message names the parameter).
+    /// The checks the ranges of [`Params`] cannot state: the cell counts and the schedule's
+    /// order (the message names the parameter).
     pub fn validate(&self) -> Result<(), String> {
         let (nx, ny, nz) = self.cells;
         if nx < 1 || ny < 2 || nz < 1 {
@@ -133,35 +128,6 @@ impl GasParams {
                 "cells must be at least (1, 2, 1), got {:?}",
                 self.cells
             ));
-        }
-        for (name, v) in [
-            ("molar_mass", self.molar_mass),
-            ("temperature", self.temperature),
-            ("viscosity", self.viscosity),
-            ("outlet_pressure", self.outlet_pressure),
-            ("cfl", self.cfl),
-        ] {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(format!("{name} must be > 0, got {v}"));
-            }
-        }
-        if self.substeps < 1 {
-            return Err("substeps must be >= 1".into());
-        }
-        if self.cfl > 1.0 {
-            return Err(format!(
-                "cfl must be <= 1 (explicit acoustic step), got {}",
-                self.cfl
-            ));
-        }
-        if self.max_gas_speed.is_nan() || self.max_gas_speed < 0.0 {
-            return Err(format!(
-                "max_gas_speed must be >= 0 [m/s], got {}",
-                self.max_gas_speed
-            ));
-        }
-        if !self.inlet_velocity.is_finite() {
-            return Err("inlet_velocity must be finite".into());
         }
         for w in self.schedule.windows(2) {
             if w[1].0.is_nan() || w[1].0 < w[0].0 {

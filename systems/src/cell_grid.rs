@@ -1,12 +1,19 @@
 //! The one cell grid of the code: a uniform grid over the bounding box of a set of points, the
-//! points sorted by cell (a counting sort: cells x-fastest, then y, then z; index order within a
-//! cell). The contact list ([`crate::neighbour`]), the Coulomb cut-off list
+//! points sorted by cell (a counting sort: cells x-fastest, then the one of y and z with fewer
+//! cells, then the other; index order within a cell). The contact list ([`crate::neighbour`]), the Coulomb cut-off list
 //! ([`crate::electrostatics`]), the cell-order renumbering and the overlap check of the run
 //! health all search it.
 //!
 //! A point's neighbours within one cell edge lie in the 27 cells around its own (9 in a flat
 //! grid). Each row of three cells along x is one contiguous run of the sorted order, so a search
 //! visits at most 9 runs.
+//!
+//! The slowest axis is the longer one so that a range of consecutive indices (a chunk of the
+//! parallel loops, after the renumbering in cell order) is a stack of a few thin layers across
+//! the bed, not a part of one thick layer: in a tall 3D slab (4 x 32 x 1 mm) a layer across y
+//! holds about 500 particles, one across z about 2700, so with y slowest most neighbours of a
+//! particle lie within its own chunk. A flat grid (one cell along z) is ordered x, then y
+//! either way.
 
 use glam::DVec3;
 use std::ops::Range;
@@ -16,6 +23,9 @@ pub struct CellGrid {
     origin: DVec3,
     inv_cell: f64,
     dims: [usize; 3],
+    /// The axis of the outer loop of the cell order: 1 (y) or 2 (z), the one with more cells
+    /// (y when they tie); the other of the two is the middle one.
+    slow: usize,
     /// `order[cell_start[c]..cell_start[c + 1]]` are the points of cell c.
     cell_start: Vec<u32>,
     /// The point indices in cell order.
@@ -49,6 +59,7 @@ impl CellGrid {
             origin: lo,
             inv_cell: 1.0 / cell,
             dims,
+            slow: if dims[1] >= dims[2] { 1 } else { 2 },
             cell_start: vec![0; dims[0] * dims[1] * dims[2] + 1],
             order: vec![0; n],
         };
@@ -86,17 +97,21 @@ impl CellGrid {
     }
 
     fn cell_of(&self, c: [usize; 3]) -> usize {
-        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
+        let (slow, middle) = (self.slow, 3 - self.slow);
+        (c[slow] * self.dims[middle] + c[middle]) * self.dims[0] + c[0]
     }
 
     /// Calls `f(slots)` for the runs of sorted positions (indices into [`CellGrid::order`]) of
-    /// the cells around `x`, one run per row of cells along x, rows in (z, y) order.
+    /// the cells around `x`, one run per row of cells along x, rows in ascending order.
     pub fn for_each_near_run(&self, x: DVec3, mut f: impl FnMut(Range<usize>)) {
         let c = self.coords(x);
         let range = |k: usize| c[k].saturating_sub(1)..=(c[k] + 1).min(self.dims[k] - 1);
-        for cz in range(2) {
-            for cy in range(1) {
-                let row = self.cell_of([0, cy, cz]);
+        let (slow, middle) = (self.slow, 3 - self.slow);
+        for cs in range(slow) {
+            for cm in range(middle) {
+                let mut cell = [0; 3];
+                (cell[slow], cell[middle]) = (cs, cm);
+                let row = self.cell_of(cell);
                 let (first, last) = (
                     row + c[0].saturating_sub(1),
                     row + (c[0] + 1).min(self.dims[0] - 1),

@@ -4,7 +4,8 @@
 //! The list is stored in compressed rows: the partners j > i of particle i are
 //! `partner[row_start[i]..row_start[i+1]]`, sorted by j. Each entry carries the contact history of
 //! the pair ([`PairHistory`]), carried over across rebuilds, and the pair force of the current step
-//! ([`PairForce`]). The contact pass works in fixed chunks of rows ([`crate::parallel::CHUNK`]);
+//! ([`PairForce`]). The contact pass works in fixed chunks of rows (`contact_chunk` particles: 256 in quasi-2D,
+//! an eighth of the bed in 3D, see `contact::ContactSpace::contact_chunk`);
 //! a pair whose second member j lies in the chunk of its first member adds its force to j at
 //! once, the others leave it in their slot. The transpose (`column_particle`, `column_start`,
 //! `column_pair`) lists, for every particle j that has some, the cross-chunk pairs in which it is
@@ -67,6 +68,11 @@ pub struct NeighbourList {
     pub reference_position: Vec<DVec3>,
     /// Number of builds so far.
     pub builds: u64,
+    /// Particles per chunk of the contact pass, which the transpose above follows (0 until the
+    /// first contact pass sets it: [`NeighbourList::use_contact_chunk`]; the transpose is then
+    /// built for [`CHUNK`]). Not persisted: every contact pass sets it from the particle count.
+    #[serde(skip)]
+    pub contact_chunk: usize,
     /// Set by the contact pass, cleared by the integration pass: `pair_force` holds forces of
     /// the step not yet added to their second particle (taken by `forces::StepForces`).
     #[serde(skip)]
@@ -210,9 +216,32 @@ impl NeighbourList {
     /// Installs the rows (`row_start`, `partner` sorted within each row, `history`) and derives
     /// the transpose and the zeroed pair forces.
     fn set_rows(&mut self, row_start: Vec<u32>, partner: Vec<u32>, history: Vec<PairHistory>) {
+        self.row_start = row_start;
+        self.partner = partner;
+        self.history = history;
+        self.build_transpose();
+    }
+
+    /// Makes `chunk` the particles per chunk of the contact pass, rebuilding the transpose if it
+    /// was built for another (the pair forces of a step are written anew by every pass).
+    pub(crate) fn use_contact_chunk(&mut self, chunk: usize) {
+        if self.contact_chunk != chunk {
+            self.contact_chunk = chunk;
+            self.build_transpose();
+        }
+    }
+
+    /// The transpose of the pairs that cross a contact-pass chunk boundary, and zeroed pair forces.
+    fn build_transpose(&mut self) {
+        let chunk = if self.contact_chunk > 0 {
+            self.contact_chunk
+        } else {
+            CHUNK
+        };
+        let partner = &self.partner;
         // (second member, slot) of every cross-chunk pair, sorted: by particle, then list order.
-        let mut cross: Vec<(u32, u32)> = row_pairs(&row_start)
-            .filter(|&(i, k)| i / CHUNK != partner[k] as usize / CHUNK)
+        let mut cross: Vec<(u32, u32)> = row_pairs(&self.row_start)
+            .filter(|&(i, k)| i / chunk != partner[k] as usize / chunk)
             .map(|(_, k)| (partner[k], k as u32))
             .collect();
         cross.sort_unstable();
@@ -227,10 +256,7 @@ impl NeighbourList {
             self.column_pair.push(k);
         }
         self.column_start.push(self.column_pair.len() as u32);
-        self.pair_force = vec![PairForce::default(); partner.len()];
-        self.row_start = row_start;
-        self.partner = partner;
-        self.history = history;
+        self.pair_force = vec![PairForce::default(); self.partner.len()];
     }
 
     /// Registers the list of `world` to follow every renumbering ([`NeighbourList::renumber`]).

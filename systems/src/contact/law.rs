@@ -4,6 +4,7 @@
 //! through [`ContactSpace`].
 
 use super::HertzMindlinParams;
+use crate::parallel::CHUNK;
 use crate::state::*;
 use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
@@ -196,12 +197,25 @@ pub trait ContactSpace:
     fn add_to_space(self, target: &mut DVec3);
     /// `target += w`, touching only the components this space uses.
     fn spin_add_to_space(w: Self::Spin, target: &mut DVec3);
+    /// Particles per chunk of the contact pass for `n` particles, a multiple of [`CHUNK`]: a pair
+    /// whose members lie in two chunks waits for pass 2 (its force stored, then gathered), so a
+    /// chunk should hold several of the particle layers the cell order stacks (see
+    /// `cell_grid`). A quasi-2D layer is a row of about 40 particles, so [`CHUNK`] holds six; a
+    /// 3D layer holds hundreds to thousands, so a 3D chunk is an eighth of the bed, at least
+    /// [`CHUNK`] and at most 32 [`CHUNK`] (on the 24 000-particle slab: 2816 particles, six
+    /// layers, against one half-layer for [`CHUNK`]). A function of `n` alone, so the same on
+    /// any thread count.
+    fn contact_chunk(n: usize) -> usize;
 }
 
 impl ContactSpace for DVec3 {
     type Spin = DVec3;
     const ZERO: Self = DVec3::ZERO;
     const SPIN_ZERO: DVec3 = DVec3::ZERO;
+    #[inline(always)]
+    fn contact_chunk(n: usize) -> usize {
+        (n / 8 / CHUNK).clamp(1, 32) * CHUNK
+    }
     #[inline(always)]
     fn dot(self, other: Self) -> f64 {
         DVec3::dot(self, other)
@@ -248,6 +262,10 @@ impl ContactSpace for DVec2 {
     type Spin = f64;
     const ZERO: Self = DVec2::ZERO;
     const SPIN_ZERO: f64 = 0.0;
+    #[inline(always)]
+    fn contact_chunk(_n: usize) -> usize {
+        CHUNK
+    }
     #[inline(always)]
     fn dot(self, other: Self) -> f64 {
         DVec2::dot(self, other)

@@ -4,7 +4,7 @@
 //! chunk boundary in a fixed order.
 
 use crate::neighbour::{NeighbourList, PairForce, PairHistory, row_pairs};
-use crate::parallel::{chunk_ranges, split_at_bounds, thread_share};
+use crate::parallel::{split_at_bounds, thread_share};
 use crate::state::*;
 use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
@@ -435,15 +435,17 @@ pub(super) fn contact_forces<V: ContactSpace>(
     events.ended.clear();
     events.area_gains.clear();
 
-    // Pass 1, rows in fixed chunks (see `contact_rows`): chunk c holds the pairs whose first
-    // member is in its particle range.
+    // Pass 1, rows in fixed chunks of `ContactSpace::contact_chunk` particles (see
+    // `contact_rows`): chunk c holds the pairs whose first member is in its particle range.
     let first = &constants.first;
     assert_eq!(
         list.history.len(),
         first.len(),
         "pair histories out of step with the list"
     );
-    let particle_bounds: Vec<usize> = chunk_ranges(n).iter().map(|r| r.start).chain([n]).collect();
+    let chunk = V::contact_chunk(n);
+    list.use_contact_chunk(chunk);
+    let particle_bounds: Vec<usize> = (0..n).step_by(chunk).chain([n]).collect();
     let pair_bounds: Vec<usize> = particle_bounds
         .iter()
         .map(|&b| first.partition_point(|&i| (i as usize) < b))

@@ -4,10 +4,10 @@
 //! The list is stored in compressed rows: the partners j > i of particle i are
 //! `partner[row_start[i]..row_start[i+1]]`, sorted by j. Each entry carries the contact history of
 //! the pair ([`PairHistory`]), carried over across rebuilds, and the pair force of the current step
-//! ([`PairForce`]). The contact pass works in fixed chunks of rows (`contact_chunk` particles: 256 in quasi-2D,
-//! an eighth of the bed in 3D, see `contact::ContactSpace::contact_chunk`);
-//! a pair whose second member j lies in the chunk of its first member adds its force to j at
-//! once, the others leave it in their slot. The transpose (`column_particle`, `column_start`,
+//! ([`PairForce`]). The contact pass works in fixed chunks of rows (`contact_chunk` particles:
+//! 256 in quasi-2D, an eighth of the bed in 3D, see `contact::ContactSpace::contact_chunk`); a
+//! pair whose second member j lies in the chunk of its first member adds its force to j at once,
+//! the others leave it in their slot. The transpose (`column_particle`, `column_start`,
 //! `column_pair`) lists, for every particle j that has some, the cross-chunk pairs in which it is
 //! the second member, so that their forces are gathered per particle in a fixed order without
 //! atomics (bit-identical on any thread count); the integration pass does that gather for each

@@ -11,8 +11,11 @@
 //! - `cutoff_image_update`: one recomputation of `coulomb_cutoff` + `image_force` at their
 //!   defaults (r_c = 10 R) on the same charged bed in the conducting column of
 //!   scenarios/bench/chargeable_50.ron;
-//! - `column_update`: one recomputation of `coulomb_column` at its defaults (mesh, short range
-//!   and wall images; docs/electrostatics.md), the same bed and walls;
+//! - `column_update`: one recomputation of `coulomb_column` at its defaults with the mesh solved
+//!   (mesh, short range and wall images; docs/electrostatics.md), the same bed and walls;
+//! - `column_hold_period`: the updates of one hold period of the mesh field at the defaults
+//!   (`long_range_every` = 5: one mesh solve, five short ranges): divided by 5, the cost of an
+//!   update in a run, to set beside `cutoff_image_update`;
 //! - `coulomb_divider_floor`: only the correctly rounded square root and division of the pair
 //!   coefficient k_e q_a q_b / (r^2 sqrt(r^2)) of every listed pair, from precomputed r^2, 4 pairs
 //!   per AVX2 instruction (1 thread): the floor of any f64 kernel that computes the coefficient
@@ -27,7 +30,9 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::path::Path;
 use triboflow::scenario::Scenario;
-use triboflow::systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn};
+use triboflow::systems::coulomb_column::{
+    ColumnLongRange, ColumnState, ColumnWalls, CoulombColumn,
+};
 use triboflow::systems::electrostatics::{COULOMB_CONSTANT, CoulombState, ImageState, PairKernel};
 use triboflow::systems::state::{Column, Walls};
 use triboflow::{Registry, Simulation};
@@ -85,6 +90,17 @@ fn electrostatics(c: &mut Criterion) {
         );
         group.bench_function(format!("column_update/{threads}_threads"), |b| {
             pool.install(|| b.iter(|| column_state.update(&particles)))
+        });
+        let period = CoulombColumn::default().long_range_every;
+        let mut long = ColumnLongRange::new(period);
+        group.bench_function(format!("column_hold_period/{threads}_threads"), |b| {
+            pool.install(|| {
+                b.iter(|| {
+                    for _ in 0..period {
+                        column_state.update_holding(&particles, &mut long);
+                    }
+                })
+            })
         });
         group.bench_function(format!("contacts_coulomb_step/{threads}_threads"), |b| {
             pool.install(|| b.iter(|| coulomb.step()))

@@ -7,12 +7,20 @@
 //! force of the particles within 2 R of a side wall, and the time of one update (minimum of
 //! `REPEATS`, on the rayon threads of the process: set RAYON_NUM_THREADS).
 //!
-//! `cargo run --release --example column_error_study -- SCENARIO STATE.csv [REPEATS]`
+//! `cargo run --release --example column_error_study -- SCENARIO STATE.csv [REPEATS] [HOLD_STEPS]`
+//!
+//! With HOLD_STEPS, also the error of holding the mesh field (`long_range_every: m`): the bed is
+//! run HOLD_STEPS steps from STATE by SCENARIO; every 10 steps the force of `coulomb_column` at
+//! its defaults is computed fresh and with the mesh field of the last solve of a period of m
+//! updates (m = 2, 5, 10, 20, 50); printed per m: the hold time and the median and 95th
+//! percentile over particles and updates of |q (E_held - E_now)| / |F_now|.
 
 use std::path::PathBuf;
 use std::time::Instant;
 use triboflow::systems::DVec3;
-use triboflow::systems::coulomb_column::{Assignment, ColumnState, ColumnWalls, CoulombColumn};
+use triboflow::systems::coulomb_column::{
+    Assignment, ColumnLongRange, ColumnState, ColumnWalls, CoulombColumn,
+};
 use triboflow::systems::electrostatics::{CoulombState, Cutoff, ImageState, PairKernel};
 use triboflow::systems::state::{Column, Particles, Walls};
 
@@ -40,6 +48,7 @@ fn main() -> anyhow::Result<()> {
         anyhow::bail!("usage: column_error_study SCENARIO STATE.csv [REPEATS]");
     };
     let repeats: usize = rest.first().map(|s| s.parse()).transpose()?.unwrap_or(20);
+    let hold_steps: Option<u64> = rest.get(1).map(|s| s.parse()).transpose()?;
     let registry = triboflow::Registry::builtin();
     let mut loaded = triboflow::Scenario::load(&PathBuf::from(scenario), &registry)?;
     let state = std::path::absolute(state)?;
@@ -51,7 +60,7 @@ fn main() -> anyhow::Result<()> {
         .scenario
         .set(&set, &registry)
         .map_err(anyhow::Error::msg)?;
-    let sim = triboflow::Simulation::new(&loaded)?;
+    let mut sim = triboflow::Simulation::new(&loaded)?;
     let p: Particles = sim.particles().clone();
     let walls: Walls = sim.world.resource::<Walls>().clone();
     let column: Column = *sim.world.resource::<Column>();
@@ -161,5 +170,79 @@ fn main() -> anyhow::Result<()> {
             &f,
         );
     }
+    // The defaults as a run uses them: the mesh solved on every `long_range_every`-th update.
+    {
+        let params = CoulombColumn::default();
+        let m = params.long_range_every as usize;
+        let mut s = column_state(&params);
+        let mut long = ColumnLongRange::new(params.long_range_every);
+        let (seconds, _) = timed(repeats, || {
+            for _ in 0..m {
+                s.update_holding(&p, &mut long);
+            }
+        });
+        println!(
+            "| coulomb_column defaults, per update over a period of long_range_every = {m} (one mesh solve) | | | | | {:.0} |",
+            seconds / m as f64 * 1e6
+        );
+    }
+    if let Some(steps) = hold_steps {
+        hold_study(&mut sim, steps, |p: &Particles| {
+            let mut s = column_state(&CoulombColumn::default());
+            s.update(p);
+            let long = s.long_range_only(p);
+            (s.force, long)
+        });
+    }
     Ok(())
+}
+
+/// The error of holding the mesh field for m updates (see the module docs).
+fn hold_study(
+    sim: &mut triboflow::Simulation,
+    steps: u64,
+    forces: impl Fn(&Particles) -> (Vec<DVec3>, Vec<DVec3>),
+) {
+    const EVERY: u64 = 10;
+    let periods = [2u64, 5, 10, 20, 50];
+    let mut held: Vec<Vec<DVec3>> = vec![Vec::new(); periods.len()];
+    let mut errors: Vec<Vec<f64>> = vec![Vec::new(); periods.len()];
+    let dt = sim.clock().dt;
+    for update in 0..steps / EVERY {
+        for _ in 0..EVERY {
+            sim.step();
+        }
+        let p = sim.particles();
+        let (total, long) = forces(p);
+        // E_L at each particle now (q = 0: no field needed, no force).
+        let field: Vec<DVec3> = long
+            .iter()
+            .zip(&p.charge)
+            .map(|(f, &q)| if q == 0.0 { DVec3::ZERO } else { *f / q })
+            .collect();
+        for (k, &m) in periods.iter().enumerate() {
+            if update % m == 0 || held[k].len() != field.len() {
+                held[k] = field.clone();
+                continue;
+            }
+            for i in 0..p.len() {
+                if p.charge[i] != 0.0 && total[i] != DVec3::ZERO {
+                    let e = (p.charge[i] * (held[k][i] - field[i])).length() / total[i].length();
+                    errors[k].push(e);
+                }
+            }
+        }
+    }
+    println!("| long_range_every m | hold [us] | median of abs(q dE_L)/abs(F) | 95th pct |");
+    println!("| ---: | ---: | ---: | ---: |");
+    for (k, &m) in periods.iter().enumerate() {
+        let (med, p95) = (
+            quantile(&mut errors[k], 0.5),
+            quantile(&mut errors[k], 0.95),
+        );
+        println!(
+            "| {m} | {:.1} | {med:.2e} | {p95:.2e} |",
+            (m * EVERY) as f64 * dt * 1e6
+        );
+    }
 }

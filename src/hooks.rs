@@ -73,12 +73,29 @@ pub type SaveFn = fn(&World) -> Result<Vec<u8>>;
 /// Decodes a persisted resource into the world.
 pub type LoadFn = fn(&mut World, &[u8], Encoding) -> Result<()>;
 
-/// Resources that a checkpoint carries, by name.
+/// Resources that a checkpoint carries, by name, and whether a checkpoint may lack one (a
+/// resource added after checkpoints of its system were written: it keeps its installed value).
 #[derive(Resource, Default)]
-pub struct Persisted(pub BTreeMap<&'static str, (SaveFn, LoadFn)>);
+pub struct Persisted(pub BTreeMap<&'static str, (SaveFn, LoadFn, Presence)>);
+
+/// Whether a checkpoint must carry a persisted resource.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Presence {
+    Required,
+    /// Absent from the checkpoints of older versions: a resume keeps the installed value.
+    Optional,
+}
 
 impl Persisted {
     pub fn add<R: Resource + Serialize + DeserializeOwned>(&mut self, name: &'static str) {
+        self.add_with::<R>(name, Presence::Required);
+    }
+
+    pub fn add_with<R: Resource + Serialize + DeserializeOwned>(
+        &mut self,
+        name: &'static str,
+        presence: Presence,
+    ) {
         fn save<R: Resource + Serialize>(w: &World) -> Result<Vec<u8>> {
             Encoding::encode(w.resource::<R>())
         }
@@ -90,7 +107,7 @@ impl Persisted {
             w.insert_resource(encoding.decode::<R>(bytes)?);
             Ok(())
         }
-        self.0.insert(name, (save::<R>, load::<R>));
+        self.0.insert(name, (save::<R>, load::<R>, presence));
     }
 }
 

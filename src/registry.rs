@@ -6,7 +6,7 @@
 //! installs it into the world and the step schedule.
 
 use crate::hooks::{
-    MirrorSync, Observable, Observables, Persisted, Slot, SnapshotWriter, SnapshotWriters,
+    MirrorSync, Observable, Observables, Persisted, Presence, Slot, SnapshotWriter, SnapshotWriters,
 };
 use anyhow::Result;
 use bevy_ecs::prelude::*;
@@ -387,6 +387,17 @@ impl Install<'_> {
     /// Declares a resource that checkpoints must carry.
     pub fn persist<R: Resource + Serialize + DeserializeOwned>(&mut self, name: &'static str) {
         self.world.resource_mut::<Persisted>().add::<R>(name);
+    }
+
+    /// [`Install::persist`] for a resource that checkpoints written before it existed lack: a
+    /// resume from one keeps the installed value.
+    pub fn persist_optional<R: Resource + Serialize + DeserializeOwned>(
+        &mut self,
+        name: &'static str,
+    ) {
+        self.world
+            .resource_mut::<Persisted>()
+            .add_with::<R>(name, Presence::Optional);
     }
 
     /// Registers a writer of extra snapshot files (called with the run directory and the step at

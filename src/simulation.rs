@@ -2,8 +2,8 @@
 
 use crate::checkpoint::{Encoding, State};
 pub use crate::hooks::{
-    LoadFn, MirrorSync, Observable, Observables, Persisted, Slot, SnapshotWriter, SnapshotWriters,
-    TimeSeries, sample,
+    LoadFn, MirrorSync, Observable, Observables, Persisted, Presence, Slot, SnapshotWriter,
+    SnapshotWriters, TimeSeries, sample,
 };
 use crate::registry::Install;
 use crate::scenario::{DimensionSpec, LoadedScenario, ParticleSource, Scenario, Side};
@@ -351,7 +351,7 @@ impl Simulation {
         let p = self.world.resource::<Persisted>();
         let resources =
             p.0.iter()
-                .map(|(name, (save, _))| {
+                .map(|(name, (save, _, _))| {
                     Ok((
                         name.to_string(),
                         save(&self.world).with_context(|| format!("saving {name}"))?,
@@ -366,18 +366,20 @@ impl Simulation {
 
     /// Restores the persisted resources saved by [`Simulation::save_state`].
     pub fn load_state(&mut self, state: &State) -> Result<()> {
-        let entries: Vec<(&'static str, LoadFn)> = self
+        let entries: Vec<(&'static str, LoadFn, Presence)> = self
             .world
             .resource::<Persisted>()
             .0
             .iter()
-            .map(|(n, (_, l))| (*n, *l))
+            .map(|(n, (_, l, presence))| (*n, *l, *presence))
             .collect();
-        for (name, load) in entries {
-            let bytes = state
-                .resources
-                .get(name)
-                .with_context(|| format!("checkpoint has no `{name}`"))?;
+        for (name, load, presence) in entries {
+            let Some(bytes) = state.resources.get(name) else {
+                if presence == Presence::Optional {
+                    continue;
+                }
+                bail!("checkpoint has no `{name}`");
+            };
             load(&mut self.world, bytes, state.encoding)
                 .with_context(|| format!("restoring {name}"))?;
         }

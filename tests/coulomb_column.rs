@@ -436,3 +436,104 @@ fn runs_in_a_scenario_in_place_of_the_cutoff_and_image_systems() {
         "{induced:e} vs {total:e}"
     );
 }
+
+/// The held mesh field (`long_range_every: m`): on a solve update the force is that of a fresh
+/// update (same bits); on a held update after every charge was doubled (positions unchanged)
+/// the long-range force is the new charge times the held field, 2 F_L, and the short range
+/// that of the new charges, 4 F_S (F_S = F - F_L of the old charges): within 1e-12 of |F|
+/// (round-off of sums of about 30 terms; holding the old force, or solving anew, would be off
+/// by F_L, about 0.1-1 of |F| here).
+#[test]
+fn held_long_range_is_the_current_charge_times_the_field_of_the_last_solve() {
+    use triboflow::systems::coulomb_column::ColumnLongRange;
+    let (mut p, walls) = column_bed(400, 4e-3, 2e-3, 11);
+    let walls = Walls { walls };
+    let column_walls = ColumnWalls::new(&walls, true).unwrap();
+    let mut state = ColumnState::new(&defaults(), column_walls, R, 4e-3, 1);
+    let mut fresh = state.clone();
+    fresh.update(&p);
+    let mut long = ColumnLongRange::new(3);
+    state.update_holding(&p, &mut long);
+    assert_eq!(state.force, fresh.force, "a solve update is a fresh update");
+    let old_total = state.force.clone();
+    let old_long = fresh.long_range_only(&p);
+    for q in p.charge.iter_mut() {
+        *q *= 2.0;
+    }
+    state.update_holding(&p, &mut long);
+    for i in 0..p.len() {
+        let expected = 2.0 * old_long[i] + 4.0 * (old_total[i] - old_long[i]);
+        let scale = old_total[i].length().max(old_long[i].length());
+        assert!(
+            (state.force[i] - expected).length() <= 1e-12 * 4.0 * scale,
+            "particle {i}: {:?} vs {:?}",
+            state.force[i],
+            expected
+        );
+    }
+    assert!(
+        (0..p.len()).any(|i| (old_long[i]).length() > 0.1 * old_total[i].length()),
+        "the long range is a sizeable share of the force"
+    );
+}
+
+/// A run with a held mesh field saved in the middle of a hold period and resumed continues bit
+/// for bit; a checkpoint without the held field (written before it existed) resumes too, with a
+/// solve at its next update, and then differs from the uninterrupted run (the test fails if it
+/// did not: the held field would not be restored).
+#[test]
+fn held_long_range_resumes_bit_identically() {
+    let dir = common::temp_dir();
+    let mut rows = HEADER.to_string();
+    for k in 0..12u64 {
+        let x = [
+            4e-4 + 2.7e-4 * k as f64,
+            3e-4 + 1.1e-4 * (k % 4) as f64,
+            0.0,
+        ];
+        rows += &row(k + 1, x, [0.0; 3]);
+    }
+    let case = Case {
+        walls: r#"[(side: Left, material: "wall", conductive: true), (side: Right, material: "wall", conductive: true), (side: Bottom, material: "wall", conductive: true)]"#,
+        rows: &rows,
+        systems: r#"[
+            (name: "neighbour_grid"),
+            (name: "hertz_mindlin"),
+            (name: "initial_charge", params: (odd_ids: -2e-12, even_ids: 1e-12)),
+            (name: "coulomb_column", every: 2, params: (long_range_every: 3)),
+            (name: "gravity"),
+            (name: "integration"),
+        ]"#,
+        ..Default::default()
+    };
+    let mut uninterrupted = case.build(dir.path());
+    for _ in 0..9 {
+        uninterrupted.step();
+    }
+    // After 9 steps: updates at steps 0, 2, 4, 6, 8 (solves at updates 0 and 3): mid-period.
+    let saved = uninterrupted.save_state().unwrap();
+    assert!(saved.resources.contains_key("coulomb_column_long_range"));
+    let mut resumed = case.build(dir.path());
+    resumed.load_state(&saved).unwrap();
+    let mut old = saved.clone();
+    old.resources.remove("coulomb_column_long_range");
+    let mut from_old = case.build(dir.path());
+    from_old.load_state(&old).unwrap();
+    for _ in 0..9 {
+        uninterrupted.step();
+        resumed.step();
+        from_old.step();
+    }
+    assert_eq!(
+        resumed.particles().velocity,
+        uninterrupted.particles().velocity
+    );
+    assert_eq!(
+        resumed.particles().position,
+        uninterrupted.particles().position
+    );
+    assert_ne!(
+        from_old.particles().velocity,
+        uninterrupted.particles().velocity
+    );
+}

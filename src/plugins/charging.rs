@@ -11,7 +11,9 @@ use crate::registry::{Install, Registry, SystemPlugin};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use triboflow_systems::charging::{self, ChargeLedger, CondenserCharging, condenser_charging};
-use triboflow_systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn, coulomb_column};
+use triboflow_systems::coulomb_column::{
+    ColumnLongRange, ColumnState, ColumnWalls, CoulombColumn, coulomb_column,
+};
 use triboflow_systems::electrostatics::{
     CoulombCutoff, CoulombState, ImageForce, ImageState, coulomb_cutoff, image_force,
 };
@@ -160,7 +162,8 @@ impl SystemPlugin for CoulombColumn {
         (phi = 0 there), in place of coulomb_cutoff + image_force: P3M split with Gaussian clouds of width sigma = r_s/(sqrt(2) split);\n\
         long range on a mesh with the conducting walls as Dirichlet faces (sine transforms; quasi-2D exact in z), open sides\n\
         grounded open_margin column widths beyond the particles; short range F = q_i q_j/(4 pi eps0 r^2) [erfc(a r) +\n\
-        2 a r/sqrt(pi) exp(-a^2 r^2)], a = 1/(sqrt(2) sigma), for pairs and wall images within r_s. Multi-rate (`every: k`).\n\
+        2 a r/sqrt(pi) exp(-a^2 r^2)], a = 1/(sqrt(2) sigma), for pairs and wall images within r_s. Multi-rate (`every: k`;\n\
+        the mesh field solved on every long_range_every-th update and held in between).\n\
         Method and errors: docs/electrostatics.md.";
     fn validate(&self) -> Result<(), String> {
         CoulombColumn::validate(self)
@@ -181,8 +184,12 @@ impl SystemPlugin for CoulombColumn {
             }
         }
         ctx.world.insert_resource(state);
+        ctx.world
+            .insert_resource(ColumnLongRange::new(self.long_range_every));
         ctx.persist::<ColumnState>("coulomb_column_state");
+        ctx.persist_optional::<ColumnLongRange>("coulomb_column_long_range");
         track::<ColumnState>(ctx.world);
+        track::<ColumnLongRange>(ctx.world);
         ctx.add_system_each_step(coulomb_column);
         ctx.add_observable("induced_wall_charge", |w| {
             w.resource::<ColumnState>().induced_wall_charge()

@@ -141,6 +141,13 @@ pub struct CoulombColumn {
     /// Verlet skin of the short-range list as a fraction of r_s.
     #[param(unit = "-", default = 0.1, above = 0.0)]
     pub skin_fraction: f64,
+    /// The mesh (long-range) field is solved on every `long_range_every`-th update and held in
+    /// between (`ColumnLongRange`), each particle's long-range force its current charge times
+    /// the held field at it; the short range is summed on every update. The default 5 adds a
+    /// force error of median 8e-4, 95th percentile 6e-3 on the reference study's bubbling bed
+    /// (every: 10 softened, a hold of 17 us; docs/electrostatics.md).
+    #[param(unit = "updates", default = 5, min = 1)]
+    pub long_range_every: u64,
 }
 
 impl CoulombColumn {
@@ -246,6 +253,44 @@ pub struct ColumnState {
     cache: SolverCache,
 }
 
+/// The long-range (mesh) field of `coulomb_column` held between mesh solves: solved on every
+/// `every`-th update of [`ColumnState`] (and whenever it does not match the particles), held in
+/// between. Persisted in checkpoints under its own name (a checkpoint without it, from before
+/// the long range could be held, resumes with a solve at its next update).
+#[derive(Resource, Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ColumnLongRange {
+    /// Mesh solves every `every` updates.
+    pub every: u64,
+    /// Updates so far (a solve when `updates % every == 0`).
+    pub updates: u64,
+    /// E_L at each particle at the last solve, by particle index \[V/m\].
+    pub field: Vec<DVec3>,
+    /// Induced charge of each mesh face from the mesh field at the last solve.
+    pub face_charge: Vec<FaceCharge>,
+}
+
+impl ColumnLongRange {
+    /// A long range solved on every `every`-th update.
+    pub fn new(every: u64) -> Self {
+        ColumnLongRange {
+            every: every.max(1),
+            ..Default::default()
+        }
+    }
+
+    /// True when the next update solves the mesh.
+    fn due(&self, n: usize) -> bool {
+        self.field.len() != n || self.updates % self.every == 0
+    }
+}
+
+impl Renumber for ColumnLongRange {
+    /// The held field moves with its particles.
+    fn renumber(&mut self, perm: &Permutation) {
+        perm.gather(&mut self.field);
+    }
+}
+
 /// Derived data reused across updates (not persisted): FFT plans, the Green's function of the
 /// current mesh and the short-range table.
 #[derive(Clone, Default)]
@@ -259,9 +304,14 @@ struct SolverCache {
     /// The modes that induce charge on some face, with their induced charge per unit sine
     /// coefficient on the faces (lo, hi) of each axis (see [`ColumnState::prepare_green`]).
     face_weight: Vec<(u32, [[f64; 2]; 3])>,
-    /// Short-range fraction of the Coulomb force against r^2 (see the module docs).
-    table: Vec<f64>,
+    /// Short-range fraction of the Coulomb force against r^2 at the table's nodes, and its
+    /// increment to the next node (see the module docs).
+    table: Vec<[f64; 2]>,
     table_step: f64,
+    /// Charge of the extended mesh (nodes -1..=N+1 per axis) of the last update.
+    rho_ext: Vec<f64>,
+    /// Field components on the extended mesh of the last update.
+    field: Vec<Vec<f64>>,
 }
 
 impl std::fmt::Debug for SolverCache {
@@ -334,41 +384,6 @@ fn smooth(n: usize) -> usize {
         .unwrap_or(n)
 }
 
-/// Node j of an axis with N intervals as an unknown (index j - 1) and the sign of its odd image
-/// (phi = 0 on the faces j = 0 and j = N): None on a face.
-#[inline]
-fn fold(j: i64, n: usize) -> Option<(usize, f64)> {
-    let n = n as i64;
-    if j < 0 {
-        fold(-j, n as usize).map(|(k, s)| (k, -s))
-    } else if j > n {
-        fold(2 * n - j, n as usize).map(|(k, s)| (k, -s))
-    } else if j == 0 || j == n {
-        None
-    } else {
-        Some(((j - 1) as usize, 1.0))
-    }
-}
-
-/// Node j (in -1..=N+1) of an axis with N intervals as an index of a field component that is
-/// `even` across the faces (the component normal to them: nodes 0..=N, index j) or odd (nodes
-/// 1..N-1, index j - 1; None on a face), and the sign of its image.
-#[inline]
-fn parity(j: i64, n: usize, even: bool) -> Option<(usize, f64)> {
-    if !even {
-        return fold(j, n);
-    }
-    let n = n as i64;
-    let k = if j < 0 {
-        -j
-    } else if j > n {
-        2 * n - j
-    } else {
-        j
-    };
-    Some((k as usize, 1.0))
-}
-
 /// A reflection of space in conducting walls: x' = flip(x) + shift, charge sign (-1)^flips.
 #[derive(Clone, Copy, Debug)]
 struct Reflection {
@@ -421,6 +436,50 @@ fn reflections(walls: &ColumnWalls, mask: u8, mut f: impl FnMut(Reflection)) {
     }
 }
 
+/// The short-range pair law k_e q_a q_b f(r) / r^3 (times the separation), f from its table in
+/// r^2 (linear interpolation), zero at r = 0 and beyond r_s.
+struct PairLaw<'a> {
+    table: &'a [[f64; 2]],
+    /// 1 / the table's step in r^2 \[1/m^2\].
+    inv_step: f64,
+    rs2: f64,
+}
+
+impl PairLaw<'_> {
+    /// k_e q q' f(r) / r^3 for 0 < r^2 < r_s^2, else 0 (no branch but the final select).
+    #[inline(always)]
+    fn coefficient(&self, qq: f64, r2: f64) -> f64 {
+        let t = (r2 * self.inv_step).min(TABLE_INTERVALS as f64);
+        let k = t as usize;
+        let [value, slope] = self.table[k];
+        let fraction = (t - k as f64).mul_add(slope, value);
+        let s = COULOMB_CONSTANT * qq * fraction / (r2 * r2.sqrt());
+        if r2 < self.rs2 && r2 > 0.0 { s } else { 0.0 }
+    }
+
+    /// The pairs of row a (slots `row`, records (x, y, z, q) in slot order): +F on each
+    /// partner, -F on a, into the window that starts at slot `base`; the force on a summed in
+    /// four partial sums (pair k into k mod 4) added in a fixed tree.
+    #[inline(always)]
+    fn row(&self, record: &[[f64; 4]], row: &[u32], a: usize, base: usize, window: &mut [DVec3]) {
+        let ra = record[a];
+        let mut acc = [[0.0f64; 4]; 3];
+        for (k, &b) in row.iter().enumerate() {
+            let rb = record[b as usize];
+            let (dx, dy, dz) = (rb[0] - ra[0], rb[1] - ra[1], rb[2] - ra[2]);
+            let r2 = dz.mul_add(dz, dy.mul_add(dy, dx * dx));
+            let s = self.coefficient(ra[3] * rb[3], r2);
+            let f = [s * dx, s * dy, s * dz];
+            window[b as usize - base] += DVec3::from_array(f);
+            for c in 0..3 {
+                acc[c][k % 4] += f[c];
+            }
+        }
+        let sum = |l: &[f64; 4]| (l[0] + l[1]) + (l[2] + l[3]);
+        window[a - base] -= DVec3::new(sum(&acc[0]), sum(&acc[1]), sum(&acc[2]));
+    }
+}
+
 /// Short-range fraction of the Coulomb force at distance r:
 /// erfc(alpha r) + 2 alpha r / sqrt(pi) exp(-alpha^2 r^2).
 pub fn short_range_fraction(r: f64, sigma: f64) -> f64 {
@@ -454,18 +513,33 @@ impl ColumnState {
     }
 
     /// Recomputes [`ColumnState::force`], the wall reaction and the face charges at the current
-    /// positions and charges.
+    /// positions and charges, the mesh solved on this update.
     pub fn update(&mut self, p: &Particles) {
+        self.update_holding(p, &mut ColumnLongRange::new(1));
+    }
+
+    /// Recomputes [`ColumnState::force`], the wall reaction and the face charges at the current
+    /// positions and charges, with the long-range field of `long` (solved now when due, else
+    /// held): F_i = q_i E_L(x_i) + the short range.
+    pub fn update_holding(&mut self, p: &Particles, long: &mut ColumnLongRange) {
         let n = p.len();
         self.force.clear();
-        self.force.resize(n, DVec3::ZERO);
-        self.face_charge.clear();
         self.wall_reaction = DVec3::ZERO;
         if n > 0 {
-            self.long_range(p);
+            if long.due(n) {
+                self.long_range(p, &mut long.field);
+                long.face_charge.clone_from(&self.face_charge);
+            } else {
+                self.face_charge.clone_from(&long.face_charge);
+            }
+            long.updates += 1;
+            self.force
+                .extend(long.field.iter().zip(&p.charge).map(|(e, &q)| q * *e));
             self.book_short_range_induced_charge(p);
             self.short_range_forces(p);
             self.wall_reaction = -self.force.iter().copied().sum::<DVec3>();
+        } else {
+            self.face_charge.clear();
         }
         self.updates += 1;
     }
@@ -506,10 +580,9 @@ impl ColumnState {
 
     /// Only the mesh part F_L (for tests and the error study).
     pub fn long_range_only(&mut self, p: &Particles) -> Vec<DVec3> {
-        self.force.clear();
-        self.force.resize(p.len(), DVec3::ZERO);
-        self.long_range(p);
-        std::mem::take(&mut self.force)
+        let mut field = Vec::new();
+        self.long_range(p, &mut field);
+        field.iter().zip(&p.charge).map(|(e, &q)| q * *e).collect()
     }
 
     /// Induced charge of the conducting walls at the last update \[C\].
@@ -622,44 +695,59 @@ impl ColumnState {
         faces
     }
 
-    /// Adds F_L,i = q_i E_L(x_i) to the forces and sets the face charges.
-    fn long_range(&mut self, p: &Particles) {
+    /// The long-range field E_L(x_i) at every particle into `at_particles` \[V/m\], and the face
+    /// charges.
+    ///
+    /// Assignment and interpolation work on the extended mesh of the nodes -1..=N+1 per axis
+    /// (one ghost node beyond each face, which the 3-node cloud of a particle on a face reaches),
+    /// so that a particle's nodes are a fixed stencil of offsets from its first node. The charge
+    /// the ghosts and faces receive is then folded onto the unknowns as their odd images
+    /// ([`fold_ghosts`]); the field on the ghosts is set from its parity across the faces.
+    fn long_range(&mut self, p: &Particles, at_particles: &mut Vec<DVec3>) {
         let mesh = Mesh::fit(&self.walls, p, self.spacing, self.margin);
         self.prepare_green(&mesh);
         let d = mesh.n.len();
         let inner = mesh.inner();
-        let total: usize = inner.iter().product();
         let scheme = self.assignment;
         let span = scheme.order() as usize;
-        let weights = |x: DVec3| -> [(i64, [f64; 3]); 3] {
-            let mut w = [(0, [0.0; 3]); 3];
-            for (a, w) in w.iter_mut().enumerate().take(d) {
-                *w = scheme.weights(mesh.coordinate(x, a));
+        let ext: Vec<usize> = mesh.n.iter().map(|&n| n + 3).collect();
+        let ext_stride: Vec<usize> = (0..d).map(|a| ext[..a].iter().product()).collect();
+        // The extended-mesh index of a particle's first node and its weights per axis.
+        let stencil = |x: DVec3| -> (usize, [[f64; 3]; 3]) {
+            let (mut base, mut w) = (0usize, [[0.0; 3]; 3]);
+            for a in 0..d {
+                let (first, weights) = scheme.weights(mesh.coordinate(x, a));
+                base += (first + 1) as usize * ext_stride[a];
+                w[a] = weights;
             }
-            w
+            (base, w)
         };
-        // Charge per node (assignment in particle order; odd images beyond the faces).
-        let mut rho = vec![0.0; total];
-        let stride: Vec<usize> = (0..d).map(|a| inner[..a].iter().product()).collect();
+        // The offsets of the stencil's nodes from its first node (axis 0 fastest) and, for each,
+        // which weight of each axis it takes.
+        let mut offsets = Vec::new();
+        for_each_node(d, span, |o| {
+            let offset: usize = (0..d).map(|a| o[a] * ext_stride[a]).sum();
+            offsets.push((offset, o));
+        });
+        // Charge per extended node, in particle order.
+        let cache = &mut self.cache;
+        let rho_ext = &mut cache.rho_ext;
+        rho_ext.clear();
+        rho_ext.resize(ext.iter().product(), 0.0);
         for (x, &q) in p.position.iter().zip(&p.charge) {
             if q == 0.0 {
                 continue;
             }
-            let w = weights(*x);
-            for_each_node(d, span, |offset| {
-                let (mut index, mut weight) = (0, q);
-                for a in 0..d {
-                    match fold(w[a].0 + offset[a] as i64, mesh.n[a]) {
-                        Some((k, s)) => {
-                            index += k * stride[a];
-                            weight *= s * w[a].1[offset[a]];
-                        }
-                        None => return,
-                    }
+            let (base, w) = stencil(*x);
+            for &(offset, o) in &offsets {
+                let mut weight = q * w[0][o[0]];
+                for a in 1..d {
+                    weight *= w[a][o[a]];
                 }
-                rho[index] += weight;
-            });
+                rho_ext[base + offset] += weight;
+            }
         }
+        let rho = fold_ghosts(rho_ext, &ext, &mesh.n);
         let kinds = vec![Line::Sine; d];
         let mut coefficient = self.transform(&rho, &inner, &kinds);
         self.face_charge = self.face_charges(&coefficient);
@@ -667,12 +755,11 @@ impl ColumnState {
             *c *= g;
         }
         // E_a = -sum_k c_k G(k) k_a cos(k_a x_a) prod_{b != a} sin(k_b x_b) at the nodes 0..=N of
-        // axis a and 1..N-1 of the others, then on the nodes -1..=N+1 of every axis by parity
-        // (E_a even across the faces normal to a, odd across the others).
-        let ext: Vec<usize> = mesh.n.iter().map(|&n| n + 3).collect();
-        let ext_stride: Vec<usize> = (0..d).map(|a| ext[..a].iter().product()).collect();
-        let mut field = vec![DVec3::ZERO; ext.iter().product()];
-        for a in 0..d {
+        // axis a and 1..N-1 of the others, then on the extended nodes -1..=N+1 of every axis by
+        // parity (E_a even across the faces normal to a, odd across the others).
+        let mut field = std::mem::take(&mut self.cache.field);
+        field.resize_with(d, Vec::new);
+        for (a, field_a) in field.iter_mut().enumerate() {
             let scaled: Vec<f64> = coefficient
                 .iter()
                 .zip(&self.cache.wave)
@@ -684,53 +771,33 @@ impl ColumnState {
             let dims: Vec<usize> = (0..d)
                 .map(|b| if b == a { mesh.n[b] + 1 } else { inner[b] })
                 .collect();
-            let e_stride: Vec<usize> = (0..d).map(|b| dims[..b].iter().product()).collect();
-            field
-                .par_chunks_mut(ext[0])
-                .enumerate()
-                .for_each(|(line, out)| {
-                    let mut base = (0, 1.0);
-                    let mut rest = line;
-                    for b in 1..d {
-                        let j = (rest % ext[b]) as i64 - 1;
-                        rest /= ext[b];
-                        match parity(j, mesh.n[b], b == a) {
-                            Some((k, s)) => base = (base.0 + k * e_stride[b], base.1 * s),
-                            None => return,
-                        }
-                    }
-                    for (i0, f) in out.iter_mut().enumerate() {
-                        if let Some((k, s)) = parity(i0 as i64 - 1, mesh.n[0], a == 0) {
-                            f[a] = base.1 * s * e[base.0 + k * e_stride[0]];
-                        }
-                    }
-                });
+            extend_by_parity(&e, &dims, a, &mesh.n, field_a);
         }
         // Interpolation with the assignment's weights.
-        self.force
+        let (field_ref, offsets) = (&field, &offsets);
+        at_particles.clear();
+        at_particles.resize(p.len(), DVec3::ZERO);
+        at_particles
             .par_chunks_mut(CHUNK)
             .enumerate()
             .with_min_len(thread_share(p.len().div_ceil(CHUNK)))
             .for_each(|(c, out)| {
                 for (k, f) in out.iter_mut().enumerate() {
-                    let i = c * CHUNK + k;
-                    let (x, q) = (p.position[i], p.charge[i]);
-                    if q == 0.0 {
-                        continue;
-                    }
-                    let w = weights(x);
+                    let (base, w) = stencil(p.position[c * CHUNK + k]);
                     let mut e = DVec3::ZERO;
-                    for_each_node(d, span, |offset| {
-                        let (mut index, mut weight) = (0, 1.0);
-                        for a in 0..d {
-                            index += (w[a].0 + offset[a] as i64 + 1) as usize * ext_stride[a];
-                            weight *= w[a].1[offset[a]];
+                    for &(offset, o) in offsets {
+                        let mut weight = w[0][o[0]];
+                        for a in 1..d {
+                            weight *= w[a][o[a]];
                         }
-                        e += weight * field[index];
-                    });
-                    *f += q * e;
+                        for (a, field_a) in field_ref.iter().enumerate() {
+                            e[a] += weight * field_a[base + offset];
+                        }
+                    }
+                    *f = e;
                 }
             });
+        self.cache.field = field;
         self.mesh = mesh.n;
     }
 
@@ -757,15 +824,15 @@ impl ColumnState {
         let rs = self.short_range;
         if self.cache.table.is_empty() {
             self.cache.table_step = rs * rs / TABLE_INTERVALS as f64;
-            self.cache.table = (0..=TABLE_INTERVALS + 1)
-                .map(|k| {
-                    let r = (k as f64 * self.cache.table_step).sqrt();
-                    if k <= TABLE_INTERVALS {
-                        short_range_fraction(r, self.sigma)
-                    } else {
-                        0.0
-                    }
-                })
+            let value = |k: usize| {
+                if k <= TABLE_INTERVALS {
+                    short_range_fraction((k as f64 * self.cache.table_step).sqrt(), self.sigma)
+                } else {
+                    0.0
+                }
+            };
+            self.cache.table = (0..=TABLE_INTERVALS)
+                .map(|k| [value(k), value(k + 1) - value(k)])
                 .collect();
         }
         let list = &mut self.list;
@@ -784,36 +851,45 @@ impl ColumnState {
         }
         let list = &self.list;
         let walls = &self.walls;
-        // Walls within r_s of each slot (bit 2a: lo of axis a, 2a + 1: hi).
-        let near: Vec<u8> = list
+        // Position and charge in slot order, and the walls within r_s of each slot (bit 2a: lo
+        // of axis a, 2a + 1: hi).
+        let record: Vec<[f64; 4]> = list
             .order
             .iter()
             .map(|&i| {
                 let x = p.position[i as usize];
+                [x.x, x.y, x.z, p.charge[i as usize]]
+            })
+            .collect();
+        let near: Vec<u8> = record
+            .iter()
+            .map(|r| {
                 let mut m = 0u8;
                 for a in 0..3 {
                     let w = walls.axes[a];
-                    if w.lo.is_some_and(|c| x[a] - c < rs) {
+                    if w.lo.is_some_and(|c| r[a] - c < rs) {
                         m |= 1 << (2 * a);
                     }
-                    if w.hi.is_some_and(|c| c - x[a] < rs) {
+                    if w.hi.is_some_and(|c| c - r[a] < rs) {
                         m |= 1 << (2 * a + 1);
                     }
                 }
                 m
             })
             .collect();
-        let (table, inv_step) = (&self.cache.table, 1.0 / self.cache.table_step);
-        let rs2 = rs * rs;
-        // k_e q_a q_b f(r) / r^3 for r^2 < r_s^2, else 0.
-        let coefficient = |qq: f64, r2: f64| -> f64 {
-            if r2 >= rs2 || r2 == 0.0 {
-                return 0.0;
-            }
-            let t = r2 * inv_step;
-            let k = t as usize;
-            let fraction = table[k] + (t - k as f64) * (table[k + 1] - table[k]);
-            COULOMB_CONSTANT * qq * fraction / (r2 * r2.sqrt())
+        // The reflections of each wall mask.
+        let images: Vec<Vec<Reflection>> = (0..64u8)
+            .map(|m| {
+                let mut v = Vec::new();
+                reflections(walls, m, |r| v.push(r));
+                v
+            })
+            .collect();
+        let images = &images;
+        let pair = PairLaw {
+            table: &self.cache.table,
+            inv_step: 1.0 / self.cache.table_step,
+            rs2: rs * rs,
         };
         let chunks = list.chunk_start.len().saturating_sub(1);
         let windows: Vec<Vec<DVec3>> = (0..chunks)
@@ -824,37 +900,35 @@ impl ColumnState {
                 let end = list.chunk_start[c + 1] as usize;
                 let mut window = vec![DVec3::ZERO; list.window_end[c] as usize - start];
                 for a in start..end {
-                    let i = list.order[a] as usize;
-                    let (xi, qi) = (p.position[i], p.charge[i]);
-                    if qi == 0.0 {
+                    if record[a][3] == 0.0 {
                         continue;
                     }
                     let partners =
                         &list.partner[list.row_start[a] as usize..list.row_start[a + 1] as usize];
-                    for &b in partners {
-                        let b = b as usize;
-                        let j = list.order[b] as usize;
-                        let (xj, qj) = (p.position[j], p.charge[j]);
-                        let d = xj - xi;
-                        let f = coefficient(qi * qj, d.length_squared()) * d;
-                        window[b - start] += f;
-                        window[a - start] -= f;
-                        let common = near[a] & near[b];
-                        if common != 0 {
-                            reflections(walls, common, |r| {
-                                let d = xi - r.apply(xj);
-                                let fi = coefficient(r.sign * qi * qj, d.length_squared()) * d;
-                                window[a - start] += fi;
-                                window[b - start] -= r.flip * fi;
-                            });
-                        }
-                    }
+                    pair.row(&record, partners, a, start, &mut window);
                     if near[a] != 0 {
-                        reflections(walls, near[a], |r| {
+                        let xi = DVec3::from_slice(&record[a][..3]);
+                        let qi = record[a][3];
+                        let mut on_a = DVec3::ZERO;
+                        for &b in partners {
+                            let b = b as usize;
+                            let common = near[a] & near[b];
+                            if common == 0 {
+                                continue;
+                            }
+                            let (xj, qj) = (DVec3::from_slice(&record[b][..3]), record[b][3]);
+                            for r in &images[common as usize] {
+                                let d = xi - r.apply(xj);
+                                let fi = pair.coefficient(r.sign * qi * qj, d.length_squared()) * d;
+                                on_a += fi;
+                                window[b - start] -= r.flip * fi;
+                            }
+                        }
+                        for r in &images[near[a] as usize] {
                             let d = xi - r.apply(xi);
-                            window[a - start] +=
-                                coefficient(r.sign * qi * qi, d.length_squared()) * d;
-                        });
+                            on_a += pair.coefficient(r.sign * qi * qi, d.length_squared()) * d;
+                        }
+                        window[a - start] += on_a;
                     }
                 }
                 window
@@ -869,6 +943,121 @@ impl ColumnState {
         }
         for (&i, f) in list.order.iter().zip(&by_slot) {
             self.force[i as usize] += *f;
+        }
+    }
+}
+
+/// The charge of the extended mesh (nodes -1..=N+1 per axis, dims `ext`) folded onto the
+/// unknowns 1..N-1: a ghost node -1 or N+1 holds the odd image of node 1 or N-1 (phi = 0 on the
+/// faces), the faces 0 and N hold none. Line by line along axis 0, each output line the signed
+/// sum of the source lines its node takes along the other axes, in a fixed order.
+fn fold_ghosts(rho_ext: &[f64], ext: &[usize], n: &[usize]) -> Vec<f64> {
+    let d = n.len();
+    let inner: Vec<usize> = n.iter().map(|&n| n - 1).collect();
+    // The (extended node, sign) terms of unknown j (1..N-1) along an axis of N intervals.
+    let terms = |j: usize, n: usize| {
+        let mut t = vec![(j + 1, 1.0)];
+        if j == 1 {
+            t.push((0, -1.0));
+        }
+        if j == n - 1 {
+            t.push((n + 2, -1.0));
+        }
+        t
+    };
+    let per_axis: Vec<Vec<Vec<(usize, f64)>>> = (1..d)
+        .map(|a| (1..n[a]).map(|j| terms(j, n[a])).collect())
+        .collect();
+    let (n0, e0) = (n[0], ext[0]);
+    let lines: usize = inner[1..].iter().product();
+    let mut out = vec![0.0; inner[0] * lines];
+    for (line, row) in out.chunks_mut(inner[0]).enumerate() {
+        // The source lines: products of the terms of the other axes.
+        let mut sources = vec![(0usize, 1.0)];
+        let (mut rest, mut stride) = (line, e0);
+        for (a, axis_terms) in per_axis.iter().enumerate() {
+            let j = rest % inner[a + 1];
+            rest /= inner[a + 1];
+            sources = sources
+                .iter()
+                .flat_map(|&(o, s)| {
+                    axis_terms[j]
+                        .iter()
+                        .map(move |&(k, t)| (o + k * stride, s * t))
+                })
+                .collect();
+            stride *= ext[a + 1];
+        }
+        for (offset, sign) in sources {
+            let src = &rho_ext[offset..offset + e0];
+            for (r, v) in row.iter_mut().zip(&src[2..n0 + 1]) {
+                *r += sign * v;
+            }
+            row[0] -= sign * src[0];
+            row[n0 - 2] -= sign * src[n0 + 2];
+        }
+    }
+    out
+}
+
+/// Field component `component` on the extended mesh (nodes -1..=N+1 per axis) into `out`, from
+/// its values `e` (dims `dims`: nodes 0..=N along `component`, 1..N-1 along the others): even
+/// across the faces normal to its own axis, odd (zero on the faces) across the others.
+fn extend_by_parity(e: &[f64], dims: &[usize], component: usize, n: &[usize], out: &mut Vec<f64>) {
+    let d = n.len();
+    // Extended node (0..N+3) -> (source index, sign) along axis a, None where the value is 0.
+    let source = |a: usize, ext: usize| -> Option<(usize, f64)> {
+        let node = ext as i64 - 1;
+        let n = n[a] as i64;
+        if a == component {
+            Some((node.abs().min(2 * n - node) as usize, 1.0))
+        } else if node == 0 || node == n {
+            None
+        } else if node < 0 {
+            Some((0, -1.0))
+        } else if node > n {
+            Some((n as usize - 2, -1.0))
+        } else {
+            Some((node as usize - 1, 1.0))
+        }
+    };
+    let ext: Vec<usize> = n.iter().map(|&n| n + 3).collect();
+    let (n0, e0) = (n[0], ext[0]);
+    out.clear();
+    out.resize(ext.iter().product(), 0.0);
+    for (line, row) in out.chunks_mut(e0).enumerate() {
+        let (mut rest, mut offset, mut sign, mut stride) = (line, 0usize, 1.0, dims[0]);
+        for a in 1..d {
+            let j = rest % ext[a];
+            rest /= ext[a];
+            match source(a, j) {
+                Some((k, s)) => {
+                    offset += k * stride;
+                    sign *= s;
+                }
+                None => {
+                    sign = 0.0;
+                    break;
+                }
+            }
+            stride *= dims[a];
+        }
+        if sign == 0.0 {
+            continue;
+        }
+        let src = &e[offset..offset + dims[0]];
+        if component == 0 {
+            for (r, v) in row[1..n0 + 2].iter_mut().zip(src) {
+                *r = sign * v;
+            }
+            row[0] = sign * src[1];
+            row[n0 + 2] = sign * src[n0 - 1];
+        } else {
+            for (r, v) in row[2..n0 + 1].iter_mut().zip(src) {
+                *r = sign * v;
+            }
+            row[0] = -sign * src[0];
+            row[n0 + 2] = -sign * src[n0 - 2];
         }
     }
 }
@@ -991,13 +1180,14 @@ const TILE: usize = 16;
 pub fn coulomb_column(
     clock: Res<Clock>,
     mut state: ResMut<ColumnState>,
+    mut long: ResMut<ColumnLongRange>,
     particles: Res<Particles>,
     mut held: ResMut<HeldForces>,
 ) {
     let p = &*particles;
     let updated = due(clock.step, state.every, state.force.len(), p.len());
     if updated {
-        state.update(p);
+        state.update_holding(p, &mut long);
     }
     held.refresh("coulomb_column", updated, &state.force);
 }

@@ -13,6 +13,8 @@ use triboflow::systems::electrostatics::{COULOMB_CONSTANT, Cutoff, coulomb_pair_
 use triboflow::systems::state::{Material, Particles, Species, Wall, Walls};
 
 const R: f64 = 50e-6;
+/// The walls of a scenario `Case` in the reference study's conducting column.
+const CONDUCTING_COLUMN: &str = r#"[(side: Left, material: "wall", conductive: true), (side: Right, material: "wall", conductive: true), (side: Bottom, material: "wall", conductive: true)]"#;
 const Q: f64 = 1e-12;
 
 fn species() -> Species {
@@ -410,7 +412,7 @@ fn runs_in_a_scenario_in_place_of_the_cutoff_and_image_systems() {
         rows += &row(k as u64 + 1, *x, [0.0; 3]);
     }
     let case = Case {
-        walls: r#"[(side: Left, material: "wall", conductive: true), (side: Right, material: "wall", conductive: true), (side: Bottom, material: "wall", conductive: true)]"#,
+        walls: CONDUCTING_COLUMN,
         rows: &rows,
         systems: r#"[
             (name: "neighbour_grid"),
@@ -494,7 +496,7 @@ fn held_long_range_resumes_bit_identically() {
         rows += &row(k + 1, x, [0.0; 3]);
     }
     let case = Case {
-        walls: r#"[(side: Left, material: "wall", conductive: true), (side: Right, material: "wall", conductive: true), (side: Bottom, material: "wall", conductive: true)]"#,
+        walls: CONDUCTING_COLUMN,
         rows: &rows,
         systems: r#"[
             (name: "neighbour_grid"),

@@ -47,7 +47,8 @@
 //! sum over the conducting faces = -(charge of the particles) - what the open faces take.
 //!
 //! Multi-rate like `coulomb_cutoff`: recomputed every `every` steps, the force held
-//! ([`HeldForces`]) in between. Every sum runs in a fixed order (assignment in particle order,
+//! ([`HeldForces`]) in between; within that, the mesh field is solved on every
+//! `long_range_every`-th update only and held ([`ColumnLongRange`]). Every sum runs in a fixed order (assignment in particle order,
 //! pair forces in the fixed chunks of the [`CoulombList`] reduced in chunk order, transforms line
 //! by line): the forces are bit-identical on any thread count.
 
@@ -144,8 +145,8 @@ pub struct CoulombColumn {
     /// The mesh (long-range) field is solved on every `long_range_every`-th update and held in
     /// between (`ColumnLongRange`), each particle's long-range force its current charge times
     /// the held field at it; the short range is summed on every update. The default 5 adds a
-    /// force error of median 8e-4, 95th percentile 6e-3 on the reference study's bubbling bed
-    /// (every: 10 softened, a hold of 17 us; docs/electrostatics.md).
+    /// force error of median 8e-4, 95th percentile 6e-3 to 7e-3 on the reference study's
+    /// bubbling bed (every: 10 softened, a hold of 17 us; docs/electrostatics.md).
     #[param(unit = "updates", default = 5, min = 1)]
     pub long_range_every: u64,
 }
@@ -312,6 +313,8 @@ struct SolverCache {
     rho_ext: Vec<f64>,
     /// Field components on the extended mesh of the last update.
     field: Vec<Vec<f64>>,
+    /// The reflections in the conducting walls of each wall mask (see [`reflections`]).
+    images: Vec<Vec<Reflection>>,
 }
 
 impl std::fmt::Debug for SolverCache {
@@ -834,6 +837,14 @@ impl ColumnState {
             self.cache.table = (0..=TABLE_INTERVALS)
                 .map(|k| [value(k), value(k + 1) - value(k)])
                 .collect();
+            let walls = &self.walls;
+            self.cache.images = (0..64u8)
+                .map(|m| {
+                    let mut v = Vec::new();
+                    reflections(walls, m, |r| v.push(r));
+                    v
+                })
+                .collect();
         }
         let list = &mut self.list;
         let valid = !list.chunk_start.is_empty()
@@ -877,15 +888,7 @@ impl ColumnState {
                 m
             })
             .collect();
-        // The reflections of each wall mask.
-        let images: Vec<Vec<Reflection>> = (0..64u8)
-            .map(|m| {
-                let mut v = Vec::new();
-                reflections(walls, m, |r| v.push(r));
-                v
-            })
-            .collect();
-        let images = &images;
+        let images = &self.cache.images;
         let pair = PairLaw {
             table: &self.cache.table,
             inv_step: 1.0 / self.cache.table_step,

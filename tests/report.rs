@@ -302,6 +302,28 @@ fn without_index_frames_are_named_by_step() {
     }
 }
 
+/// A long run name widens the time-series figures by what its legend labels need, and leaves
+/// them at 1000 px with short names (the tests above): the label "NAME: positive" of this
+/// 43-character name has 53 characters, about 400 px at the legend's 15 px font (7-8 px per
+/// character), beyond the 240 px of the narrowest legend, so the figure must be wider than
+/// 1000 px, and no wider than the label could need at 15 px per character.
+#[test]
+fn long_run_names_widen_the_legend() {
+    let tmp = tempfile::tempdir().unwrap();
+    let name = "pei2016_column_soft_chargeable_50_long_name";
+    let run = make_run(tmp.path(), "a", name, true, true);
+    let out = tmp.path().join("report");
+    write_report(&[run], &out, &ReportOptions::default()).unwrap();
+    let bytes = fs::read(out.join("charge.png")).unwrap();
+    let width = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+    let label = format!("{name}: positive").len() as u32;
+    assert!(
+        width > 1000 && width <= 1000 + 15 * label,
+        "charge.png is {width} px wide for a {label}-character label"
+    );
+    assert_png_sized(&out.join("charge.png"), (width, 700));
+}
+
 #[test]
 fn run_without_scenario_is_named_by_directory() {
     let tmp = tempfile::tempdir().unwrap();

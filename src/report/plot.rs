@@ -85,17 +85,33 @@ pub(super) struct Curve {
     pub run: usize,
 }
 
+/// Width [px] of the legend right of a time-series plot at least (the figure is [`SIZE`] then),
+/// and the legend's space for the line sample before a label.
+const LEGEND_W: u32 = 240;
+const LEGEND_SAMPLE: u32 = 40;
+/// Font size of the legend's labels.
+const LEGEND_FONT: f64 = 15.0;
+
 /// Draws `curves` against time (x axis "time \[s\]", y axis `y_desc`) into `path`, with a
-/// legend right of the plot naming each curve.
+/// legend right of the plot naming each curve. The figure is [`SIZE`], widened by what the
+/// longest label needs beyond [`LEGEND_W`], so that no label is cut.
 pub(super) fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curve]) -> Result<()> {
-    render(path, SIZE, |root| {
+    register_font()?;
+    let label_font = (FONT, LEGEND_FONT).into_font();
+    let mut legend_w = LEGEND_W;
+    for curve in curves {
+        let (w, _) = label_font.box_size(&curve.label)?;
+        legend_w = legend_w.max(LEGEND_SAMPLE + w + 10);
+    }
+    let size = (SIZE.0 + legend_w - LEGEND_W, SIZE.1);
+    render(path, size, |root| {
         let points = || curves.iter().flat_map(|c| c.points.iter());
         let (t0, t1) = padded(min_max(&points().map(|p| p.0).collect::<Vec<_>>()), 0.0);
         let (y0, y1) = padded(min_max(&points().map(|p| p.1).collect::<Vec<_>>()), 0.05);
         let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT, 26))
             .margin(15)
-            .margin_right(270)
+            .margin_right(legend_w + 30)
             .x_label_area_size(50)
             .y_label_area_size(100)
             .build_cartesian_2d(t0..t1, y0..y1)?;
@@ -121,7 +137,7 @@ pub(super) fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curv
         let (x, y) = chart.plotting_area().get_pixel_range();
         let legend = root
             .clone()
-            .shrink((x.end + 20, y.start), (240, y.end - y.start));
+            .shrink((x.end + 20, y.start), (legend_w, y.end - y.start));
         for (i, curve) in curves.iter().enumerate() {
             let style = curve.color.stroke_width(2);
             let y = 10 + 22 * i as i32;
@@ -132,7 +148,11 @@ pub(super) fn time_series(path: &Path, title: &str, y_desc: &str, curves: &[Curv
                     legend.draw(&DashedPathElement::new(line, dash, gap, style))?
                 }
             }
-            legend.draw(&Text::new(curve.label.as_str(), (40, y - 8), (FONT, 15)))?;
+            legend.draw(&Text::new(
+                curve.label.as_str(),
+                (LEGEND_SAMPLE as i32, y - 8),
+                (FONT, LEGEND_FONT),
+            ))?;
         }
         Ok(())
     })
@@ -529,12 +549,7 @@ fn colour_bar(
 /// Renders a figure of `size` pixels on a white background with `draw`, writing `X.tmp.png`
 /// and then renaming it to `path` (`X.png`), so `path` is never seen half-written.
 fn render(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> Result<()>) -> Result<()> {
-    static FONT_REGISTERED: OnceLock<bool> = OnceLock::new();
-    if !*FONT_REGISTERED
-        .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok())
-    {
-        bail!("the embedded font assets/DejaVuSans.ttf is not a valid font");
-    }
+    register_font()?;
     let tmp = path.with_extension("tmp.png");
     let drawn = (|| -> Result<()> {
         let root = BitMapBackend::new(&tmp, size).into_drawing_area();
@@ -551,6 +566,18 @@ fn render(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> Result<()>)
             Err(e.context(format!("drawing {}", path.display())))
         }
     }
+}
+
+/// Registers the embedded font as [`FONT`] (once per process), so that text can be drawn and
+/// measured.
+fn register_font() -> Result<()> {
+    static FONT_REGISTERED: OnceLock<bool> = OnceLock::new();
+    if !*FONT_REGISTERED
+        .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok())
+    {
+        bail!("the embedded font assets/DejaVuSans.ttf is not a valid font");
+    }
+    Ok(())
 }
 
 /// The colour at `t` in [0, 1] (clamped) of the piecewise-linear colour map `stops`.

@@ -175,6 +175,30 @@ fn tsuji_damping_gives_the_requested_restitution() {
     assert!((e - 0.7).abs() < 0.02, "restitution {e}");
 }
 
+/// The inverse restitution alpha(e) of the Tsuji contact must end for every requested e, also
+/// where the contact is overdamped (a restitution of 1e-300 hung the fuzz test: the contact
+/// never ended): alpha(0.01) reproduces e = 0.01 to the bisection's 1e-9, e falls with alpha
+/// to 0 for an overdamped contact (alpha 3: no rebound), and the tiniest e gives a finite alpha
+/// whose restitution is below 1e-6 (e(2.196) = 8e-8, the last contact ending within the
+/// integration's bound).
+#[test]
+fn tsuji_inverse_ends_for_every_restitution() {
+    use triboflow::systems::contact::{tsuji_alpha, tsuji_restitution};
+    let alpha = tsuji_alpha(0.01);
+    assert!(
+        (tsuji_restitution(alpha) - 0.01).abs() < 1e-9,
+        "alpha {alpha}"
+    );
+    assert!(tsuji_restitution(2.0) < 0.01 && tsuji_restitution(2.0) > 0.0);
+    assert_eq!(tsuji_restitution(3.0), 0.0);
+    let tiniest = tsuji_alpha(1e-300);
+    assert!(
+        tiniest.is_finite() && tiniest > 2.0 && tiniest < 3.0,
+        "alpha {tiniest}"
+    );
+    assert!(tsuji_restitution(tiniest) < 1e-6);
+}
+
 #[test]
 fn sliding_sphere_decelerates_at_mu_g_and_rolls_at_five_sevenths() {
     let dir = temp_dir();

@@ -109,7 +109,7 @@ fn set_overrides_reach_nested_parameters_and_reject_unknown_paths() {
         .scenario
         .set("systems.hertz_mindlin.params.restitution=3", &registry)
         .unwrap_err();
-    assert!(err.contains("restitution must be in (0, 1]"), "{err}");
+    assert!(err.contains("restitution must be in [0.01, 1]"), "{err}");
     let err = loaded
         .scenario
         .set(r#"particles=Insert(count: 10)"#, &registry)

@@ -11,18 +11,25 @@ use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 use std::ops::{Add, AddAssign, Mul, MulAssign, Neg, Sub};
 
+/// Longest contact [`tsuji_restitution`] integrates, in its units (the undamped contact lasts
+/// ~3.2): a contact not ended by then counts as not rebounding (e = 0).
+const TSUJI_MAX_DURATION: f64 = 100.0;
+
 /// Restitution of a Hertz contact with Tsuji damping of prefactor `alpha`. With
 /// eta_n = alpha sqrt(m* k_n) the impact reduces to x'' = -x^(3/2) - alpha x^(1/4) x' (x the
 /// overlap in units of any reference overlap), so e depends on alpha only; this integrates that
 /// equation (RK4 with step 2e-3 of a contact lasting ~3.2: error ~1e-10, the same unclipped force
-/// law as the contact kernel) from x = 0, x' = 1 to separation and returns -x'(end).
+/// law as the contact kernel) from x = 0, x' = 1 to separation and returns -x'(end). The
+/// rebound fades with alpha (e = 0.0019 at alpha = 2 after a contact of 12.4) and the contact
+/// lengthens without bound (e = 8e-8 after 100 at alpha = 2.196): a contact not ended within
+/// [`TSUJI_MAX_DURATION`] returns e = 0.
 pub fn tsuji_restitution(alpha: f64) -> f64 {
     let accel = |x: f64, v: f64| {
         let x = x.max(0.0);
         -x * x.sqrt() - alpha * x.sqrt().sqrt() * v
     };
     let (mut x, mut v, h) = (0.0f64, 1.0f64, 2e-3);
-    loop {
+    for _ in 0..(TSUJI_MAX_DURATION / h) as usize {
         let (k1x, k1v) = (v, accel(x, v));
         let (k2x, k2v) = (
             v + 0.5 * h * k1v,
@@ -42,10 +49,13 @@ pub fn tsuji_restitution(alpha: f64) -> f64 {
         }
         (x, v) = (x_new, v_new);
     }
+    0.0
 }
 
 /// Tsuji damping prefactor alpha for a coefficient of restitution e in (0, 1]: the inverse of
-/// [`tsuji_restitution`] by bisection (alpha(1) = 0).
+/// [`tsuji_restitution`] by bisection (alpha(1) = 0). Terminates for every e > 0 (the
+/// restitution is 0 beyond alpha ~2.2); `hertz_mindlin` accepts e >= 0.01 (alpha 1.85, a
+/// contact of 8.4, 2.6 undamped contact times).
 pub fn tsuji_alpha(e: f64) -> f64 {
     if e >= 1.0 {
         return 0.0;

@@ -38,7 +38,9 @@ use serde::{Deserialize, Serialize};
 #[serde(default, deny_unknown_fields)]
 pub struct HertzMindlinParams {
     /// Coefficient of restitution e for Tsuji damping; `None`: elastic (the paper's spheres).
-    #[param(unit = "-", default = None, above = 0.0, max = 1.0)]
+    /// At least 0.01: below it the Tsuji contact is nearly critically damped, lasts ever longer
+    /// and its rebound fades to nothing (see `tsuji_alpha`).
+    #[param(unit = "-", default = None, min = 0.01, max = 1.0)]
     pub restitution: Option<f64>,
     /// Tangential damping eta_t / eta_n (used only with a restitution).
     #[param(unit = "-", default = 1.0, min = 0.0)]

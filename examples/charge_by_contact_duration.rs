@@ -7,7 +7,8 @@
 //! `cargo run --release --example charge_by_contact_duration -- SCENARIO STATE.csv [WARMUP] [STEPS]`
 //! (defaults 20000 and 200000 steps).
 
-use std::path::PathBuf;
+mod common;
+
 use triboflow::systems::charging::ChargeByDuration;
 use triboflow::systems::state::{SpeciesTable, StiffnessFactor};
 
@@ -27,18 +28,7 @@ fn main() -> anyhow::Result<()> {
             .unwrap_or(default))
     };
     let (warmup, steps) = (number(0, 20_000)?, number(1, 200_000)?);
-    let registry = triboflow::Registry::builtin();
-    let mut loaded = triboflow::Scenario::load(&PathBuf::from(scenario), &registry)?;
-    let state = std::path::absolute(state)?;
-    let set = format!(
-        r#"particles={{"Csv":{{"path":"{}","species":null}}}}"#,
-        state.display()
-    );
-    loaded
-        .scenario
-        .set(&set, &registry)
-        .map_err(anyhow::Error::msg)?;
-    let mut sim = triboflow::Simulation::new(&loaded)?;
+    let mut sim = common::simulation_from_state(scenario, state)?;
     for _ in 0..warmup {
         sim.step();
     }
@@ -63,8 +53,8 @@ fn main() -> anyhow::Result<()> {
     let t_c = |v: f64| 2.868 * ((m / 2.0).powi(2) / (r / 2.0 * e_star * e_star * v)).powf(0.2);
     println!(
         "{} from {}: {warmup} warm-up steps, then {steps} steps of {dt:.3e} s ({:.4} s)",
-        loaded.scenario.name,
-        state.display(),
+        sim.scenario.name,
+        state,
         steps as f64 * dt
     );
     println!(

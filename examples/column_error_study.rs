@@ -15,26 +15,15 @@
 //! updates (m = 2, 5, 10, 20, 50); printed per m: the hold time and the median and 95th
 //! percentile over particles and updates of |q (E_held - E_now)| / |F_now|.
 
-use std::path::PathBuf;
-use std::time::Instant;
+mod common;
+
+use common::timed;
 use triboflow::systems::DVec3;
 use triboflow::systems::coulomb_column::{
     Assignment, ColumnLongRange, ColumnState, ColumnWalls, CoulombColumn,
 };
 use triboflow::systems::electrostatics::{CoulombState, Cutoff, ImageState, PairKernel};
 use triboflow::systems::state::{Column, Particles, Walls};
-
-/// Minimum time [s] of `repeats` calls of `f`, and its last result.
-fn timed<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, T) {
-    let mut best = f64::INFINITY;
-    let mut out = None;
-    for _ in 0..repeats {
-        let t = Instant::now();
-        out = Some(f());
-        best = best.min(t.elapsed().as_secs_f64());
-    }
-    (best, out.unwrap())
-}
 
 /// The q-th quantile of `v` (sorted in place).
 fn quantile(v: &mut [f64], q: f64) -> f64 {
@@ -49,18 +38,7 @@ fn main() -> anyhow::Result<()> {
     };
     let repeats: usize = rest.first().map(|s| s.parse()).transpose()?.unwrap_or(20);
     let hold_steps: Option<u64> = rest.get(1).map(|s| s.parse()).transpose()?;
-    let registry = triboflow::Registry::builtin();
-    let mut loaded = triboflow::Scenario::load(&PathBuf::from(scenario), &registry)?;
-    let state = std::path::absolute(state)?;
-    let set = format!(
-        r#"particles={{"Csv":{{"path":"{}","species":null}}}}"#,
-        state.display()
-    );
-    loaded
-        .scenario
-        .set(&set, &registry)
-        .map_err(anyhow::Error::msg)?;
-    let mut sim = triboflow::Simulation::new(&loaded)?;
+    let mut sim = common::simulation_from_state(scenario, state)?;
     let p: Particles = sim.particles().clone();
     let walls: Walls = sim.world.resource::<Walls>().clone();
     let column: Column = *sim.world.resource::<Column>();
@@ -94,7 +72,7 @@ fn main() -> anyhow::Result<()> {
     let top = p.position.iter().map(|x| x.y).fold(0.0, f64::max);
     println!(
         "{}: {} particles ({} charged, net charge {net:.3e} C, top {top:.4e} m), {} within 2 R of a side wall; {} threads",
-        state.display(),
+        state,
         p.len(),
         charged.len(),
         near_wall.len(),

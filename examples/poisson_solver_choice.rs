@@ -27,23 +27,12 @@
 //!
 //! `RAYON_NUM_THREADS=1 cargo run --release --example poisson_solver_choice -- SCENARIO STATE.csv [REPEATS]`
 
-use std::path::PathBuf;
-use std::time::Instant;
+mod common;
+
+use common::timed;
 use triboflow::systems::EPSILON_0;
 use triboflow::systems::coulomb_column::{ColumnState, ColumnWalls, CoulombColumn};
 use triboflow::systems::state::{Column, Particles, Walls};
-
-/// Minimum time [s] of `repeats` calls of `f`, and its last result.
-fn timed<T>(repeats: usize, mut f: impl FnMut() -> T) -> (f64, T) {
-    let mut best = f64::INFINITY;
-    let mut out = None;
-    for _ in 0..repeats {
-        let t = Instant::now();
-        out = Some(f());
-        best = best.min(t.elapsed().as_secs_f64());
-    }
-    (best, out.unwrap())
-}
 
 /// One multigrid level: nodes 0..=n per axis (the faces at 0 and n hold phi = 0), x fastest.
 struct Level {
@@ -269,18 +258,7 @@ fn main() -> anyhow::Result<()> {
         anyhow::bail!("usage: poisson_solver_choice SCENARIO STATE.csv [REPEATS]");
     };
     let repeats: usize = rest.first().map(|s| s.parse()).transpose()?.unwrap_or(10);
-    let registry = triboflow::Registry::builtin();
-    let mut loaded = triboflow::Scenario::load(&PathBuf::from(scenario), &registry)?;
-    let state = std::path::absolute(state)?;
-    let set = format!(
-        r#"particles={{"Csv":{{"path":"{}","species":null}}}}"#,
-        state.display()
-    );
-    loaded
-        .scenario
-        .set(&set, &registry)
-        .map_err(anyhow::Error::msg)?;
-    let sim = triboflow::Simulation::new(&loaded)?;
+    let sim = common::simulation_from_state(scenario, state)?;
     let mut p: Particles = sim.particles().clone();
     if p.charge.iter().all(|&q| q == 0.0) {
         for (i, q) in p.charge.iter_mut().enumerate() {
@@ -311,7 +289,7 @@ fn main() -> anyhow::Result<()> {
     let lo = [0.0, 0.0, if planar { -column.width } else { 0.0 }];
     println!(
         "{}: {} particles, transform mesh {:?} intervals, multigrid mesh {} x {} x {} (h = {h:.3e} m), {} threads",
-        state.display(),
+        state,
         p.len(),
         s.mesh,
         n[0],

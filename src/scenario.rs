@@ -766,6 +766,23 @@ impl Scenario {
 }
 
 impl LoadedScenario {
+    /// The scenario with its particles read from the CSV `state` (a run's snapshot or
+    /// `final_state.csv`: positions, radii, species, velocities, spins and charges) instead of
+    /// its own `particles`; a relative `state` is relative to the working directory.
+    pub fn with_particles_from(mut self, state: &Path) -> Result<Self, ScenarioError> {
+        let path = std::path::absolute(state).map_err(|e| ScenarioError {
+            file: state.display().to_string(),
+            line: 0,
+            col: 0,
+            message: format!("cannot resolve the path: {e}"),
+        })?;
+        self.scenario.particles = ParticleSource::Csv {
+            path,
+            species: None,
+        };
+        Ok(self)
+    }
+
     /// Error at the first occurrence of `needle` in the text, else in the files it extends,
     /// nearest first (line 0 of the file if absent from all).
     pub fn error_at(&self, needle: &str, message: String) -> ScenarioError {

@@ -196,3 +196,34 @@ fn the_command_line_disables_and_enables_systems() {
         .to_string();
     assert!(e.contains("needs system `integration`"), "{e}");
 }
+
+/// `LoadedScenario::with_particles_from` starts a scenario from a bed state (how the examples
+/// start from a run's snapshot): the quick start with a two-particle CSV builds a simulation of
+/// exactly those particles, charges and velocities as written (read back bit for bit).
+#[test]
+fn a_scenario_starts_from_a_bed_state_file() {
+    let registry = Registry::builtin();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("state.csv");
+    std::fs::write(
+        &state,
+        "id,x,y,z,radius,species,vx,vy,vz,wx,wy,wz,charge\n\
+         7,5e-4,3e-4,0,5e-5,high_phi,0.01,0,0,0,0,0,1.5e-15\n\
+         9,8e-4,3e-4,0,5e-5,low_phi,0,-0.02,0,0,0,0,-2.5e-15\n",
+    )
+    .unwrap();
+    let loaded = Scenario::load(&root.join("scenarios/quickstart.ron"), &registry)
+        .unwrap()
+        .with_particles_from(&state)
+        .unwrap();
+    let sim = triboflow::Simulation::new(&loaded).unwrap_or_else(|e| panic!("{e}"));
+    let p = sim.particles();
+    assert_eq!(p.len(), 2);
+    let mut charges = p.charge.clone();
+    charges.sort_by(f64::total_cmp);
+    assert_eq!(charges, vec![-2.5e-15, 1.5e-15]);
+    let mut speeds: Vec<f64> = p.velocity.iter().map(|v| v.length()).collect();
+    speeds.sort_by(f64::total_cmp);
+    assert_eq!(speeds, vec![0.01, 0.02]);
+}

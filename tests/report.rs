@@ -123,19 +123,24 @@ fn assert_png(path: &Path) {
     assert_png_sized(path, (1000, 700));
 }
 
-/// Asserts that `path` is a well-formed PNG of `size` pixels: signature, IHDR size, and a
-/// chain of chunks with valid CRCs ending in IEND.
-fn assert_png_sized(path: &Path, size: (u32, u32)) {
+/// Width and height of the PNG `path` from its IHDR chunk (signature and chunk checked).
+fn png_size(path: &Path) -> (u32, u32) {
     let bytes = fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
     assert_eq!(&bytes[12..16], b"IHDR");
-    let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
-    assert_eq!(
-        (be(&bytes[16..20]), be(&bytes[20..24])),
-        size,
-        "{}",
-        path.display()
-    );
+    (be(&bytes[16..20]), be(&bytes[20..24]))
+}
+
+/// The big-endian u32 at the start of `b` (PNG lengths, sizes and CRCs).
+fn be(b: &[u8]) -> u32 {
+    u32::from_be_bytes([b[0], b[1], b[2], b[3]])
+}
+
+/// Asserts that `path` is a well-formed PNG of `size` pixels: signature, IHDR size, and a
+/// chain of chunks with valid CRCs ending in IEND.
+fn assert_png_sized(path: &Path, size: (u32, u32)) {
+    assert_eq!(png_size(path), size, "{}", path.display());
+    let bytes = fs::read(path).unwrap();
     let mut pos = 8;
     loop {
         let len = be(&bytes[pos..]) as usize;
@@ -202,9 +207,7 @@ fn charged_and_neutral_runs() {
     // by side (2 rows of 2 instants, panels 380 px wide).
     assert_png_sized(&out.join("setup.png"), (900, 1400));
     assert_png(&out.join("initial_bed.png"));
-    let side_by_side = out.join("side_by_side_50mm_s.png");
-    let bytes = fs::read(&side_by_side).unwrap();
-    let width = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+    let (width, _) = png_size(&out.join("side_by_side_50mm_s.png"));
     assert_eq!(width, 2 * 380);
     for file in ["setup.png", "initial_bed.png", "side_by_side_50mm_s.png"] {
         expected.push(file.into());
@@ -314,8 +317,7 @@ fn long_run_names_widen_the_legend() {
     let run = make_run(tmp.path(), "a", name, true, true);
     let out = tmp.path().join("report");
     write_report(&[run], &out, &ReportOptions::default()).unwrap();
-    let bytes = fs::read(out.join("charge.png")).unwrap();
-    let width = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+    let (width, _) = png_size(&out.join("charge.png"));
     let label = format!("{name}: positive").len() as u32;
     assert!(
         width > 1000 && width <= 1000 + 15 * label,

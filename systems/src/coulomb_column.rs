@@ -328,6 +328,18 @@ struct SolverCache {
     field: Vec<Vec<f64>>,
     /// The reflections in the conducting walls of each wall mask (see [`reflections`]).
     images: Vec<Vec<Reflection>>,
+    /// Work arrays of the updates, kept so that an update allocates nothing once the sizes
+    /// have settled (a freed array of this size goes back to the system, and the next update
+    /// would fault its pages in again): the folded charges and then the sine coefficients of
+    /// the last solve, a field component's coefficients, the line transforms' output, the
+    /// short range's slot records, wall masks, chunk windows and slot forces.
+    coefficient: Vec<f64>,
+    scaled: Vec<f64>,
+    lines: Vec<f64>,
+    record: Vec<[f64; 4]>,
+    near: Vec<u8>,
+    windows: Vec<Vec<DVec3>>,
+    by_slot: Vec<DVec3>,
 }
 
 impl std::fmt::Debug for SolverCache {
@@ -833,14 +845,20 @@ impl ColumnState {
 
     /// The charges assigned to the mesh `mesh` (fitted to `p`), folded onto its unknowns and
     /// transformed: the sine coefficients of the long-range potential, c_k G(k) / W(k)^2 with
-    /// the transforms' normalisation, and the induced charge of every mesh face.
+    /// the transforms' normalisation, into `coefficient`; returns the induced charge of every
+    /// mesh face.
     ///
     /// Assignment and interpolation work on the extended mesh of the nodes -1..=N+1 per axis
     /// (one ghost node beyond each face, which the 3-node cloud of a particle on a face reaches),
     /// so that a particle's nodes are a fixed stencil of offsets from its first node
     /// ([`Stencil`]). The charge the ghosts and faces receive is then folded onto the unknowns
     /// as their odd images ([`fold_ghosts`]).
-    fn solve_mesh(&mut self, p: &Particles, mesh: &Mesh) -> (Vec<f64>, Vec<FaceCharge>) {
+    fn solve_mesh(
+        &mut self,
+        p: &Particles,
+        mesh: &Mesh,
+        coefficient: &mut Vec<f64>,
+    ) -> Vec<FaceCharge> {
         self.prepare_green(mesh);
         let stencil = Stencil::new(mesh, self.assignment);
         // Charge per extended node, in particle order.
@@ -856,43 +874,48 @@ impl ColumnState {
                 rho_ext[base + offset] += stencil.weight(q, &w, o);
             }
         }
-        let rho = fold_ghosts(rho_ext, &stencil.ext, &mesh.n);
+        fold_ghosts(rho_ext, &stencil.ext, &mesh.n, coefficient);
         let kinds = vec![Line::Sine; mesh.n.len()];
-        let mut coefficient = self.transform(&rho, &mesh.inner(), &kinds);
-        let faces = self.face_charges(&coefficient);
+        self.transform(&mesh.inner(), &kinds, coefficient);
+        let faces = self.face_charges(coefficient);
         for (c, g) in coefficient.iter_mut().zip(&self.cache.green) {
             *c *= g;
         }
-        (coefficient, faces)
+        faces
     }
 
     /// The long-range field E_L(x_i) at every particle into `at_particles` \[V/m\], and the face
     /// charges. The field on the ghost nodes is set from its parity across the faces.
     fn long_range(&mut self, p: &Particles, at_particles: &mut Vec<DVec3>) {
         let mesh = Mesh::fit(&self.walls, p, self.spacing, self.margin);
-        let (coefficient, faces) = self.solve_mesh(p, &mesh);
-        self.face_charge = faces;
+        let mut coefficient = std::mem::take(&mut self.cache.coefficient);
+        self.face_charge = self.solve_mesh(p, &mesh, &mut coefficient);
         let d = mesh.n.len();
         let inner = mesh.inner();
         // E_a = -sum_k c_k G(k) k_a cos(k_a x_a) prod_{b != a} sin(k_b x_b) at the nodes 0..=N of
         // axis a and 1..N-1 of the others, then on the extended nodes -1..=N+1 of every axis by
         // parity (E_a even across the faces normal to a, odd across the others).
         let mut field = std::mem::take(&mut self.cache.field);
+        let mut scaled = std::mem::take(&mut self.cache.scaled);
         field.resize_with(d, Vec::new);
         for (a, field_a) in field.iter_mut().enumerate() {
-            let scaled: Vec<f64> = coefficient
-                .iter()
-                .zip(&self.cache.wave)
-                .map(|(c, k)| -c * k[a])
-                .collect();
+            scaled.clear();
+            scaled.extend(
+                coefficient
+                    .iter()
+                    .zip(&self.cache.wave)
+                    .map(|(c, k)| -c * k[a]),
+            );
             let mut kinds = vec![Line::Sine; d];
             kinds[a] = Line::Cosine;
-            let e = self.transform(&scaled, &inner, &kinds);
+            self.transform(&inner, &kinds, &mut scaled);
             let dims: Vec<usize> = (0..d)
                 .map(|b| if b == a { mesh.n[b] + 1 } else { inner[b] })
                 .collect();
-            extend_by_parity(&e, &dims, Some(a), &mesh.n, field_a);
+            extend_by_parity(&scaled, &dims, Some(a), &mesh.n, field_a);
         }
+        self.cache.scaled = scaled;
+        self.cache.coefficient = coefficient;
         // Interpolation with the assignment's weights.
         let stencil = Stencil::new(&mesh, self.assignment);
         let (field_ref, stencil) = (&field, &stencil);
@@ -931,10 +954,11 @@ impl ColumnState {
             return 0.0;
         }
         let mesh = Mesh::fit(&self.walls, p, self.spacing, self.margin);
-        let (coefficient, _) = self.solve_mesh(p, &mesh);
+        let mut phi = Vec::new();
+        self.solve_mesh(p, &mesh, &mut phi);
         let d = mesh.n.len();
         let inner = mesh.inner();
-        let phi = self.transform(&coefficient, &inner, &vec![Line::Sine; d]);
+        self.transform(&inner, &vec![Line::Sine; d], &mut phi);
         let mut phi_ext = Vec::new();
         extend_by_parity(&phi, &inner, None, &mesh.n, &mut phi_ext);
         let stencil = Stencil::new(&mesh, self.assignment);
@@ -953,20 +977,19 @@ impl ColumnState {
     }
 
     /// The transform of `data` (dims `inner`: the unknowns 1..N-1 per axis, axis 0 fastest)
-    /// with the line transform `kinds[a]` along axis a (see [`Line`]), unnormalised.
-    fn transform(&mut self, data: &[f64], inner: &[usize], kinds: &[Line]) -> Vec<f64> {
+    /// with the line transform `kinds[a]` along axis a (see [`Line`]), unnormalised, in place.
+    fn transform(&mut self, inner: &[usize], kinds: &[Line], data: &mut Vec<f64>) {
         let mut dims = inner.to_vec();
-        let mut current = data.to_vec();
-        let mut lines_out = Vec::new();
+        let mut lines_out = std::mem::take(&mut self.cache.lines);
         for &kind in kinds {
             let fft = self.fft(2 * (dims[0] + 1));
-            transform_lines(kind, &current, dims[0], &mut lines_out, &*fft);
+            transform_lines(kind, data, dims[0], &mut lines_out, &*fft);
             dims[0] = kind.output_len(dims[0]);
-            current.resize(lines_out.len(), 0.0);
-            rotate_axes(&lines_out, &mut current, &dims);
+            data.resize(lines_out.len(), 0.0);
+            rotate_axes(&lines_out, data, &dims);
             dims.rotate_left(1);
         }
-        current
+        self.cache.lines = lines_out;
     }
 
     /// The short-range table and the wall reflections (built once), and the short-range list
@@ -1001,22 +1024,18 @@ impl ColumnState {
         }
     }
 
-    /// Position and charge (x, y, z, q) in the list's slot order, and the conducting walls
-    /// within r_s of each slot (bit 2a: lo wall of axis a, 2a + 1: hi).
-    fn slot_records(&self, p: &Particles) -> (Vec<[f64; 4]>, Vec<u8>) {
+    /// Position and charge (x, y, z, q) in the list's slot order into `record`, and the
+    /// conducting walls within r_s of each slot (bit 2a: lo wall of axis a, 2a + 1: hi) into
+    /// `near`.
+    fn slot_records(&self, p: &Particles, record: &mut Vec<[f64; 4]>, near: &mut Vec<u8>) {
         let rs = self.short_range;
-        let record: Vec<[f64; 4]> = self
-            .list
-            .order
-            .iter()
-            .map(|&i| {
-                let x = p.position[i as usize];
-                [x.x, x.y, x.z, p.charge[i as usize]]
-            })
-            .collect();
-        let near = record
-            .iter()
-            .map(|r| {
+        record.clear();
+        record.extend(self.list.order.iter().map(|&i| {
+            let x = p.position[i as usize];
+            [x.x, x.y, x.z, p.charge[i as usize]]
+        }));
+        near.clear();
+        near.extend(record.iter().map(|r| {
                 let mut m = 0u8;
                 for (a, w) in self.walls.axes.iter().enumerate() {
                     if w.lo.is_some_and(|c| r[a] - c < rs) {
@@ -1027,9 +1046,7 @@ impl ColumnState {
                     }
                 }
                 m
-            })
-            .collect();
-        (record, near)
+        }));
     }
 
     /// The short-range energy 1/2 sum_i q_i phi_S(x_i) \[J\] (see
@@ -1039,7 +1056,8 @@ impl ColumnState {
     /// a particle and its own images half.
     fn short_range_energy(&mut self, p: &Particles) -> f64 {
         self.prepare_short_range(p);
-        let (record, near) = self.slot_records(p);
+        let (mut record, mut near) = (Vec::new(), Vec::new());
+        self.slot_records(p, &mut record, &mut near);
         let (rs2, alpha) = (
             self.short_range * self.short_range,
             1.0 / (SQRT_2 * self.sigma),
@@ -1079,7 +1097,9 @@ impl ColumnState {
     fn short_range_forces(&mut self, p: &Particles) {
         let n = p.len();
         self.prepare_short_range(p);
-        let (record, near) = self.slot_records(p);
+        let mut record = std::mem::take(&mut self.cache.record);
+        let mut near = std::mem::take(&mut self.cache.near);
+        self.slot_records(p, &mut record, &mut near);
         let rs = self.short_range;
         let list = &self.list;
         let images = &self.cache.images;
@@ -1091,20 +1111,24 @@ impl ColumnState {
             planar: self.walls.planar,
         };
         let chunks = list.chunk_start.len().saturating_sub(1);
-        let windows: Vec<Vec<DVec3>> = (0..chunks)
-            .into_par_iter()
+        let mut windows = std::mem::take(&mut self.cache.windows);
+        windows.resize_with(chunks, Vec::new);
+        windows
+            .par_iter_mut()
+            .enumerate()
             .with_min_len(thread_share(chunks))
-            .map(|c| {
+            .for_each(|(c, window)| {
                 let start = list.chunk_start[c] as usize;
                 let end = list.chunk_start[c + 1] as usize;
-                let mut window = vec![DVec3::ZERO; list.window_end[c] as usize - start];
+                window.clear();
+                window.resize(list.window_end[c] as usize - start, DVec3::ZERO);
                 for a in start..end {
                     if record[a][3] == 0.0 {
                         continue;
                     }
                     let partners =
                         &list.partner[list.row_start[a] as usize..list.row_start[a + 1] as usize];
-                    pair.row(&record, partners, a, start, &mut window);
+                    pair.row(&record, partners, a, start, window);
                     if near[a] != 0 {
                         let xi = DVec3::from_slice(&record[a][..3]);
                         let qi = record[a][3];
@@ -1130,10 +1154,10 @@ impl ColumnState {
                         window[a - start] += on_a;
                     }
                 }
-                window
-            })
-            .collect();
-        let mut by_slot = vec![DVec3::ZERO; n];
+            });
+        let mut by_slot = std::mem::take(&mut self.cache.by_slot);
+        by_slot.clear();
+        by_slot.resize(n, DVec3::ZERO);
         for (c, window) in windows.iter().enumerate() {
             let start = list.chunk_start[c] as usize;
             for (s, f) in by_slot[start..start + window.len()].iter_mut().zip(window) {
@@ -1143,14 +1167,18 @@ impl ColumnState {
         for (&i, f) in list.order.iter().zip(&by_slot) {
             self.force[i as usize] += *f;
         }
+        self.cache.record = record;
+        self.cache.near = near;
+        self.cache.windows = windows;
+        self.cache.by_slot = by_slot;
     }
 }
 
 /// The charge of the extended mesh (nodes -1..=N+1 per axis, dims `ext`) folded onto the
 /// unknowns 1..N-1: a ghost node -1 or N+1 holds the odd image of node 1 or N-1 (phi = 0 on the
 /// faces), the faces 0 and N hold none. Line by line along axis 0, each output line the signed
-/// sum of the source lines its node takes along the other axes, in a fixed order.
-fn fold_ghosts(rho_ext: &[f64], ext: &[usize], n: &[usize]) -> Vec<f64> {
+/// sum of the source lines its node takes along the other axes, in a fixed order; into `out`.
+fn fold_ghosts(rho_ext: &[f64], ext: &[usize], n: &[usize], out: &mut Vec<f64>) {
     let d = n.len();
     let inner: Vec<usize> = n.iter().map(|&n| n - 1).collect();
     // The (extended node, sign) terms of unknown j (1..N-1) along an axis of N intervals.
@@ -1169,7 +1197,8 @@ fn fold_ghosts(rho_ext: &[f64], ext: &[usize], n: &[usize]) -> Vec<f64> {
         .collect();
     let (n0, e0) = (n[0], ext[0]);
     let lines: usize = inner[1..].iter().product();
-    let mut out = vec![0.0; inner[0] * lines];
+    out.clear();
+    out.resize(inner[0] * lines, 0.0);
     for (line, row) in out.chunks_mut(inner[0]).enumerate() {
         // The source lines: products of the terms of the other axes.
         let mut sources = vec![(0usize, 1.0)];
@@ -1196,7 +1225,6 @@ fn fold_ghosts(rho_ext: &[f64], ext: &[usize], n: &[usize]) -> Vec<f64> {
             row[n0 - 2] -= sign * src[n0 + 2];
         }
     }
-    out
 }
 
 /// A mesh function on the extended mesh (nodes -1..=N+1 per axis) into `out`, from its values

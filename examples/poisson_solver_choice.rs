@@ -95,8 +95,8 @@ impl Level {
                         for i in (first..self.n[0]).step_by(2) {
                             let c = self.index([i, j, k]);
                             let mut sum = self.rhs[c];
-                            for a in 0..3 {
-                                sum += self.inv_h2[a] * (self.phi[c + s[a]] + self.phi[c - s[a]]);
+                            for (inv_h2, &stride) in self.inv_h2.iter().zip(&s) {
+                                sum += inv_h2 * (self.phi[c + stride] + self.phi[c - stride]);
                             }
                             self.phi[c] = sum / diag;
                         }
@@ -217,10 +217,10 @@ impl Multigrid {
             // (even i) or the mean of (i-1)/2 and (i+1)/2 (odd i).
             let mut corr = 0.0;
             let axis = |m: usize| -> [(usize, f64); 2] {
-                if m % 2 == 0 {
+                if m.is_multiple_of(2) {
                     [(m / 2, 1.0), (m / 2, 0.0)]
                 } else {
-                    [((m - 1) / 2, 0.5), ((m + 1) / 2, 0.5)]
+                    [((m - 1) / 2, 0.5), (m.div_ceil(2), 0.5)]
                 }
             };
             let [ax, ay, az] = [axis(ijk[0]), axis(ijk[1]), axis(ijk[2])];

@@ -4,7 +4,7 @@
 //! checkpoint if it was interrupted and skipped if it already finished; then the report.
 
 use crate::registry::Registry;
-use crate::run::{RunDir, RunOptions, run};
+use crate::run::{RunDir, RunOptions, run_in_pool, thread_pool};
 use crate::scenario::{LoadedScenario, ParticleSource, Scenario};
 use crate::simulation::Simulation;
 use anyhow::{Context, Result, bail};
@@ -184,9 +184,26 @@ fn run_case(
     if let Some(t) = opts.until {
         loaded.scenario.duration = t;
     }
+    // The case is built on its run's worker thread, where it then runs (one malloc arena; see
+    // `run::thread_pool`).
+    thread_pool(threads)?.install(|| {
+        build_and_run_case(&dir, loaded, opts, threads, registry, multi)
+    })
+}
+
+/// The body of [`run_case`] on the case's thread pool: the case resumed from its checkpoint (or
+/// reported finished) or built afresh, then run.
+fn build_and_run_case(
+    dir: &Path,
+    mut loaded: LoadedScenario,
+    opts: &StudyOptions,
+    threads: usize,
+    registry: &Arc<Registry>,
+    multi: &MultiProgress,
+) -> Result<String> {
     let checkpoint = dir.join("checkpoint.bin");
     let mut sim = if checkpoint.exists() {
-        let mut sim = crate::run::resume_simulation(&dir, opts.until, registry)?;
+        let mut sim = crate::run::resume_simulation(dir, opts.until, registry)?;
         let mut case = loaded.clone();
         crate::run::absolutize_paths(&mut case);
         if let Some(field) = first_difference(&sim.scenario, &case.scenario) {
@@ -220,7 +237,7 @@ fn run_case(
         multi: Some(multi.clone()),
         label: loaded.scenario.name.clone(),
     };
-    let s = run(&mut sim, &RunDir::create(&dir)?, &opts_run)?;
+    let s = run_in_pool(&mut sim, &RunDir::create(dir)?, &opts_run)?;
     Ok(format!(
         "{}: {} at t = {:.4} s, {:.0} s wall, {:.3e} particle-steps/s",
         loaded.scenario.name,

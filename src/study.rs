@@ -186,9 +186,8 @@ fn run_case(
     }
     // The case is built on its run's worker thread, where it then runs (one malloc arena; see
     // `run::thread_pool`).
-    thread_pool(threads)?.install(|| {
-        build_and_run_case(&dir, loaded, opts, threads, registry, multi)
-    })
+    thread_pool(threads)?
+        .install(|| build_and_run_case(&dir, loaded, opts, threads, registry, multi))
 }
 
 /// The body of [`run_case`] on the case's thread pool: the case resumed from its checkpoint (or

@@ -1036,16 +1036,16 @@ impl ColumnState {
         }));
         near.clear();
         near.extend(record.iter().map(|r| {
-                let mut m = 0u8;
-                for (a, w) in self.walls.axes.iter().enumerate() {
-                    if w.lo.is_some_and(|c| r[a] - c < rs) {
-                        m |= 1 << (2 * a);
-                    }
-                    if w.hi.is_some_and(|c| c - r[a] < rs) {
-                        m |= 1 << (2 * a + 1);
-                    }
+            let mut m = 0u8;
+            for (a, w) in self.walls.axes.iter().enumerate() {
+                if w.lo.is_some_and(|c| r[a] - c < rs) {
+                    m |= 1 << (2 * a);
                 }
-                m
+                if w.hi.is_some_and(|c| c - r[a] < rs) {
+                    m |= 1 << (2 * a + 1);
+                }
+            }
+            m
         }));
     }
 

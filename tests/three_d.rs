@@ -9,6 +9,7 @@ use triboflow::run::{RunDir, RunOptions, run};
 use triboflow::systems::DVec3;
 use triboflow::systems::charging::ChargeLedger;
 use triboflow::systems::gas::GasField;
+use triboflow::systems::neighbour::NeighbourList;
 use triboflow::systems::state::{ContactStats, Particles};
 
 const R: f64 = 5e-5;
@@ -469,4 +470,60 @@ fn fluidized_3d_bed_pressure_drop_equals_bed_weight_per_area() {
         "dp {dp} Pa vs {} Pa",
         weight + gas_weight
     );
+}
+
+/// Two elastic spheres rattle at 1 m/s between the Left and Right walls, 50 nm from each other
+/// and from the walls, so that their pair stays in the neighbour list all along (skin 2 um,
+/// more than their widest gap, when both press into their walls), and the test rebuilds the
+/// list every 7 steps, in the middle of contacts and between them. Every meeting of the pair
+/// must be booked as one collision: the pass books a pair apart only where its block's "may
+/// touch" mask says it may have been touching (laid out from the histories at each list build,
+/// then set by each pass), so a mask that missed a touching pair would leave the collision open
+/// and the next meeting uncounted. The meetings are counted here from the touching contacts of
+/// each step.
+#[test]
+fn every_meeting_of_a_listed_pair_is_one_collision_across_list_builds() {
+    let dir = temp_dir();
+    let (wall_gap, pair_gap) = (5e-8, 5e-8);
+    let width = 4.0 * R + 2.0 * wall_gap + pair_gap;
+    let (y, z) = (5e-4, 5e-4);
+    let rows = format!(
+        "{HEADER}{}{}",
+        row(1, [R + wall_gap, y, z], [1.0, 0.0, 0.0]),
+        row(2, [width - R - wall_gap, y, z], [-1.0, 0.0, 0.0])
+    );
+    let case = Case {
+        dimension: "ThreeD",
+        column: (width, 1e-3, 1e-3),
+        rows: &rows,
+        walls: r#"[(side: Left, material: "particle"), (side: Right, material: "particle")]"#,
+        time_step: "Fixed(2e-9)",
+        systems: r#"[(name: "neighbour_grid", params: (skin: Some(2e-6))),
+            (name: "hertz_mindlin"), (name: "integration")]"#,
+        ..Default::default()
+    };
+    let mut sim = case.build(dir.path());
+    let (mut meetings, mut builds_in_contact, mut touching) = (0u64, 0, false);
+    for step in 0..100_000 {
+        if step % 7 == 6 {
+            sim.world
+                .resource_scope(|world, mut list: bevy_ecs::prelude::Mut<NeighbourList>| {
+                    list.rebuild(world.resource::<Particles>())
+                });
+            builds_in_contact += u32::from(touching);
+        }
+        sim.step();
+        let now = sim.world.resource::<ContactStats>().particle_contacts > 0;
+        meetings += u64::from(now && !touching);
+        touching = now;
+    }
+    let list = sim.world.resource::<NeighbourList>();
+    assert_eq!(list.partner, [1], "the pair is listed");
+    assert!(meetings >= 100, "only {meetings} meetings");
+    assert!(
+        builds_in_contact >= 100,
+        "only {builds_in_contact} list builds during a contact"
+    );
+    let stats = *sim.world.resource::<ContactStats>();
+    assert_eq!(stats.particle_collisions, meetings);
 }

@@ -119,6 +119,18 @@ pub struct ContactConstants {
 }
 
 impl ContactConstants {
+    /// The bit patterns of the five constants: equal exactly when the constants are.
+    pub fn bits(&self) -> [u64; 5] {
+        [
+            self.normal,
+            self.damping,
+            self.tangential,
+            self.friction,
+            self.area,
+        ]
+        .map(f64::to_bits)
+    }
+
     pub fn new(c: &ContactCoefficients, r_star: f64, m_star: f64) -> Self {
         let sqrt_r = r_star.sqrt();
         let normal = 4.0 / 3.0 * c.e_star * sqrt_r;

@@ -1,6 +1,7 @@
 //! The contact pass over the neighbour list: pairs in blocks of [`BLOCK`], each first measured
-//! as a whole ([`BlockGeometry`]), then the forces of the touching pairs; pass 1 per chunk of rows
-//! in parallel, pass 2 ([`add_pending_reactions`]) gathering the forces of the pairs that cross a
+//! as a whole ([`BlockGeometry`]) and sorted into bit masks ([`BlockMasks`]), then the forces of
+//! the touching pairs and the bookings of the pairs just apart; pass 1 per chunk of rows in
+//! parallel, pass 2 ([`add_pending_reactions`]) gathering the forces of the pairs that cross a
 //! chunk boundary in a fixed order.
 
 use crate::neighbour::{NeighbourList, PairForce, PairHistory, row_pairs};
@@ -9,6 +10,7 @@ use crate::state::*;
 use bevy_ecs::prelude::*;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
+use std::collections::HashMap;
 use std::ops::Range;
 
 use super::law::{ContactConstants, ContactModel, ContactSpace, Overlap, hertz_mindlin_force};
@@ -16,13 +18,19 @@ use super::walls::{WallContactHistory, WallPair};
 
 /// The force-law constants and the two members of every listed pair, in list order: derived
 /// state, recomputed at each neighbour-list build (R* and m* of the pair, coefficients of its
-/// species pair). The members are a checked copy of the list's: at every update, each pair
-/// (i, j) is checked to have i < j < `particles` (the first members ascend by construction: the
+/// species pair). Each distinct set of constants is kept once, in `kinds`, and a pair holds the
+/// index of its set: a bed of a few species and radii has a few sets, so the pass streams 4
+/// bytes per pair instead of 40 (docs/PERFORMANCE.md, "The 3D contact pass: pair constants by
+/// kind, touching pairs by mask"). The members are a checked copy of the list's: at every
+/// update, each pair (i, j) is checked to have i < j < `particles` (the first members ascend by construction: the
 /// rows are walked in order), which is what lets the contact kernel index the particle arrays
 /// without bounds checks (see `contact_rows`).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct PairConstants {
-    constants: Vec<ContactConstants>,
+    /// The distinct constants of the listed pairs, in order of first appearance.
+    kinds: Vec<ContactConstants>,
+    /// The index into `kinds` of each listed pair's constants.
+    kind: Vec<u32>,
     /// The first member i of each listed pair.
     first: Vec<u32>,
     /// The second member j of each listed pair.
@@ -31,6 +39,14 @@ pub struct PairConstants {
     particles: usize,
     /// The list build they belong to (`NeighbourList::builds`; 0: none yet).
     build: u64,
+    /// Per block of the contact pass (chunk by chunk, [`BLOCK`] pairs each from the chunk's
+    /// first pair), bit b: pair b of the block may be touching. A superset of the pairs whose
+    /// history holds a collision (`max_area > 0`), set from the histories when the list is
+    /// built and then to the block's touching pairs by each pass: a pair apart whose bit is
+    /// clear has nothing to book, so the pass skips it.
+    may_touch: Vec<u64>,
+    /// The contact-pass chunk length `may_touch` was laid out for (0: not yet).
+    may_touch_chunk: usize,
 }
 
 impl PairConstants {
@@ -38,7 +54,9 @@ impl PairConstants {
         let ns = model.species_count;
         let n = p.len();
         let pairs = list.partner.len();
-        clear_for(&mut self.constants, pairs);
+        self.kinds.clear();
+        let mut index: HashMap<[u64; 5], u32> = HashMap::new();
+        clear_for(&mut self.kind, pairs);
         clear_for(&mut self.first, pairs);
         clear_for(&mut self.second, pairs);
         for (i, k) in row_pairs(&list.row_start) {
@@ -48,16 +66,53 @@ impl PairConstants {
                 "neighbour list pair ({i}, {j}) out of order for {n} particles"
             );
             let (ri, rj, mi, mj) = (p.radius[i], p.radius[j], p.mass[i], p.mass[j]);
-            self.constants.push(ContactConstants::new(
+            let k = ContactConstants::new(
                 &model.pair[p.species[i] as usize * ns + p.species[j] as usize],
                 ri * rj / (ri + rj),
                 mi * mj / (mi + mj),
-            ));
+            );
+            // Neighbouring pairs mostly share the constants: the last pair's kind first.
+            let kind = match self.kind.last() {
+                Some(&last) if self.kinds[last as usize].bits() == k.bits() => last,
+                _ => {
+                    let kinds = &mut self.kinds;
+                    *index.entry(k.bits()).or_insert_with(|| {
+                        kinds.push(k);
+                        (kinds.len() - 1) as u32
+                    })
+                }
+            };
+            self.kind.push(kind);
             self.first.push(i as u32);
             self.second.push(j as u32);
         }
         self.particles = n;
         self.build = list.builds;
+        self.may_touch_chunk = 0;
+    }
+
+    /// Lays `may_touch` out for chunks of `chunk` particles whose pairs start at `pair_bounds`
+    /// (blocks from `block_bounds`), from the histories `history`, unless it already is.
+    fn lay_out_may_touch(
+        &mut self,
+        chunk: usize,
+        pair_bounds: &[usize],
+        block_bounds: &[usize],
+        history: &[PairHistory],
+    ) {
+        if self.may_touch_chunk == chunk {
+            return;
+        }
+        self.may_touch.clear();
+        self.may_touch.resize(*block_bounds.last().unwrap_or(&0), 0);
+        for (c, pairs) in pair_bounds.windows(2).enumerate() {
+            for k in pairs[0]..pairs[1] {
+                let (block, b) = ((k - pairs[0]) / BLOCK, (k - pairs[0]) % BLOCK);
+                self.may_touch[block_bounds[c] + block] |=
+                    u64::from(history[k].max_area > 0.0) << b;
+            }
+        }
+        self.may_touch_chunk = chunk;
     }
 }
 
@@ -176,7 +231,8 @@ struct RowInputs<'a> {
     /// i < j < n; i ascending).
     first: &'a [u32],
     second: &'a [u32],
-    constants: &'a [ContactConstants],
+    kinds: &'a [ContactConstants],
+    kind: &'a [u32],
     record_ends: bool,
     record_gains: bool,
 }
@@ -186,6 +242,8 @@ struct RowInputs<'a> {
 struct RowOutputs<'a> {
     base: usize,
     history: &'a mut [PairHistory],
+    /// The chunk's blocks' `may_touch` masks (see [`PairConstants`]).
+    may_touch: &'a mut [u64],
     pair_force: &'a mut [PairForce],
     force: &'a mut [DVec3],
     torque: &'a mut [DVec3],
@@ -209,11 +267,9 @@ struct BlockGeometry<V> {
     fourth_root_delta: [f64; BLOCK],
 }
 
-/// One pair of a [`BlockGeometry`].
+/// One touching pair of a [`BlockGeometry`].
 struct PairGeometry<V> {
     d: V,
-    dist2: f64,
-    rsum: f64,
     inv_dist: f64,
     overlap: Overlap,
 }
@@ -233,31 +289,23 @@ impl<V: ContactSpace> Default for BlockGeometry<V> {
 }
 
 impl<V: ContactSpace> BlockGeometry<V> {
-    /// The geometry of the first `n` pairs of the last [`BlockGeometry::measure`], in order.
+    /// The geometry of pair `b` of the last [`BlockGeometry::measure`].
+    ///
+    /// # Safety
+    /// `b < BLOCK`.
     #[inline(always)]
-    fn pairs(&self, n: usize) -> impl Iterator<Item = PairGeometry<V>> + '_ {
-        let lengths = self.d[..n]
-            .iter()
-            .zip(&self.dist2[..n])
-            .zip(&self.rsum[..n]);
-        let roots = (self.inv_dist[..n].iter().zip(&self.delta[..n])).zip(
-            self.sqrt_delta[..n]
-                .iter()
-                .zip(&self.fourth_root_delta[..n]),
-        );
-        lengths.zip(roots).map(
-            |(((&d, &dist2), &rsum), ((&inv_dist, &delta), (&sqrt, &fourth_root)))| PairGeometry {
-                d,
-                dist2,
-                rsum,
-                inv_dist,
+    unsafe fn pair(&self, b: usize) -> PairGeometry<V> {
+        unsafe {
+            PairGeometry {
+                d: *self.d.get_unchecked(b),
+                inv_dist: *self.inv_dist.get_unchecked(b),
                 overlap: Overlap {
-                    delta,
-                    sqrt,
-                    fourth_root,
+                    delta: *self.delta.get_unchecked(b),
+                    sqrt: *self.sqrt_delta.get_unchecked(b),
+                    fourth_root: *self.fourth_root_delta.get_unchecked(b),
                 },
-            },
-        )
+            }
+        }
     }
 
     /// Measures the pairs `first[b]`, `second[b]` (indices checked as for [`contact_rows`]).
@@ -302,13 +350,75 @@ impl<V: ContactSpace> BlockGeometry<V> {
     }
 }
 
+/// The pairs of a block as bit masks (bit b for pair b): those that touch, and those whose
+/// second member lies beyond the chunk (cross-chunk pairs, whose forces wait for pass 2).
+/// Whether a listed pair touches is close to a coin toss (0.38 of the 3D slab's listed pairs
+/// are apart): a branch on it mispredicted 1.7 times per particle-step there, so the pass walks
+/// the set bits of each mask instead (docs/PERFORMANCE.md, "The 3D contact pass: pair constants
+/// by kind, touching pairs by mask"). The forces still reach each particle in list order: the
+/// same sums bit for bit.
+#[derive(Clone, Copy)]
+struct BlockMasks {
+    touching: u64,
+    /// The pairs apart with something to book: a collision that may have ended (the bit of
+    /// [`PairConstants`]' `may_touch`), or a cross-chunk pair, whose slot gets no force.
+    apart_to_book: u64,
+    cross: u64,
+}
+
+impl BlockMasks {
+    /// The masks of the last [`BlockGeometry::measure`] of `second.len()` pairs, for a chunk
+    /// that ends before particle `chunk_end`, with `may_touch` the block's pairs that may have
+    /// been touching. A pair touches unless |d|^2 >= (R_i + R_j)^2.
+    #[inline(always)]
+    fn of<V: ContactSpace>(
+        g: &BlockGeometry<V>,
+        second: &[u32],
+        chunk_end: usize,
+        may_touch: u64,
+    ) -> Self {
+        let (mut touching, mut cross) = (0u64, 0u64);
+        let pairs = g.dist2.iter().zip(&g.rsum).zip(second);
+        for (b, ((&dist2, &rsum), &j)) in pairs.enumerate() {
+            touching |= u64::from(!(dist2 >= rsum * rsum)) << b;
+            cross |= u64::from(j as usize >= chunk_end) << b;
+        }
+        let all = u64::MAX >> (BLOCK - second.len());
+        BlockMasks {
+            touching,
+            apart_to_book: all & !touching & (may_touch | cross),
+            cross,
+        }
+    }
+
+    /// The slot of cross-chunk pair `b` among the block's cross-chunk pairs.
+    #[inline(always)]
+    fn cross_slot(&self, b: usize) -> usize {
+        (self.cross & ((1u64 << b) - 1)).count_ones() as usize
+    }
+}
+
+/// The indices of the set bits of `mask`, ascending.
+#[inline(always)]
+fn set_bits(mut mask: u64) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let b = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            b
+        })
+    })
+}
+
 /// Pass 1 of [`hertz_mindlin`] on the listed pairs `pairs` (those whose first member is in the
 /// chunk), in list order, then its wall contacts among `near` (the chunk's candidate pairs).
 /// Each pair force goes straight to the force and torque of i, and so does minus it (same arm)
 /// to j when j is in the chunk; for j beyond it, the force waits in the pair's slot for pass 2.
 /// One flat loop over the chunk's pairs, not one per row: rows are short (about 2.4 pairs on
 /// the reference bed) and of varying length, so a loop per row mispredicts its exit. The loop
-/// runs in blocks of [`BLOCK`] pairs, each first measured as a whole ([`BlockGeometry`]).
+/// runs in blocks of [`BLOCK`] pairs, each first measured as a whole ([`BlockGeometry`]), then
+/// sorted ([`BlockMasks`]): the pairs apart that just separated or cross the chunk are booked,
+/// then the touching pairs get their forces, each in list order.
 ///
 /// The particle arrays are indexed without bounds checks (`get_unchecked`): the checks cost
 /// 24 of 357 instructions per particle-step on the reference bed (cachegrind). This is sound
@@ -331,32 +441,44 @@ fn contact_rows<V: ContactSpace>(
     // SAFETY (every `get_unchecked*` below): the indices are in bounds, see the doc comment.
     let (velocity, angular_velocity, radius) = (p.velocity, p.angular_velocity, p.radius);
     let mut geometry = BlockGeometry::<V>::default();
-    // The chunk's cross-chunk pairs (j beyond the chunk), in list order.
-    let mut cross = out.pair_force.iter_mut();
+    // The chunk's cross-chunk pairs (j beyond the chunk), in list order; `cross` the slots of the
+    // blocks not yet walked.
+    let mut cross = &mut out.pair_force[..];
     let blocks = inp.first[pairs.clone()]
         .chunks(BLOCK)
         .zip(inp.second[pairs.clone()].chunks(BLOCK))
         .zip(out.history.chunks_mut(BLOCK))
-        .zip(inp.constants[pairs].chunks(BLOCK));
-    for (((first, second), history), constants) in blocks {
+        .zip(inp.kind[pairs].chunks(BLOCK))
+        .zip(out.may_touch.iter_mut());
+    for ((((first, second), history), kind), may_touch) in blocks {
         geometry.measure(&p, first, second);
-        let members = first.iter().zip(second).zip(geometry.pairs(first.len()));
-        for (((&i, &j), g), (h, k)) in members.zip(history.iter_mut().zip(constants)) {
-            let (i, j) = (i as usize, j as usize);
-            debug_assert!(out.base <= i && i < j && j < p.position.len() && i < chunk_end);
-            let mut pending = || {
-                cross
-                    .next()
-                    .expect("cross-chunk pairs out of step with the list")
-            };
-            if g.dist2 >= g.rsum * g.rsum {
-                out.tally
-                    .separate(h, i, Partner::Particle(j as u32), inp.record_ends);
-                if j >= chunk_end {
-                    *pending() = PairForce::default();
-                }
-                continue;
+        let masks = BlockMasks::of(&geometry, second, chunk_end, *may_touch);
+        *may_touch = masks.touching;
+        let (block_cross, rest) =
+            std::mem::take(&mut cross).split_at_mut(masks.cross.count_ones() as usize);
+        cross = rest;
+        for b in set_bits(masks.apart_to_book) {
+            let h = &mut history[b];
+            let j = second[b];
+            out.tally
+                .separate(h, first[b] as usize, Partner::Particle(j), inp.record_ends);
+            if j as usize >= chunk_end {
+                block_cross[masks.cross_slot(b)] = PairForce::default();
             }
+        }
+        for b in set_bits(masks.touching) {
+            // SAFETY: b indexes the block (`BlockMasks::of`), and every kind indexes `kinds`
+            // (`PairConstants::update`).
+            let (i, j, g, h, k) = unsafe {
+                (
+                    *first.get_unchecked(b) as usize,
+                    *second.get_unchecked(b) as usize,
+                    geometry.pair(b),
+                    history.get_unchecked_mut(b),
+                    inp.kinds.get_unchecked(*kind.get_unchecked(b) as usize),
+                )
+            };
+            debug_assert!(out.base <= i && i < j && j < p.position.len() && i < chunk_end);
             let nrm = g.d * g.inv_dist;
             let (ri, rj) = unsafe { (*radius.get_unchecked(i), *radius.get_unchecked(j)) };
             let (wi, wj, vi, vj) = unsafe {
@@ -391,13 +513,17 @@ fn contact_rows<V: ContactSpace>(
                     V::spin_add_to_space(res.arm * rj, torque.get_unchecked_mut(lj));
                 }
             } else {
-                *pending() = PairForce {
+                block_cross[masks.cross_slot(b)] = PairForce {
                     force: res.force.to_space(),
                     arm: V::spin_to_space(res.arm),
                 };
             }
         }
     }
+    assert!(
+        cross.is_empty(),
+        "cross-chunk pairs out of step with the list"
+    );
     for pair in near {
         let (i, w, k, h) = (
             pair.i as usize,
@@ -446,10 +572,9 @@ pub(super) fn contact_forces<V: ContactSpace>(
 
     // Pass 1, rows in fixed chunks of `ContactSpace::contact_chunk` particles (see
     // `contact_rows`): chunk c holds the pairs whose first member is in its particle range.
-    let first = &constants.first;
     assert_eq!(
         list.history.len(),
-        first.len(),
+        constants.first.len(),
         "pair histories out of step with the list"
     );
     let chunk = V::contact_chunk(n);
@@ -457,22 +582,38 @@ pub(super) fn contact_forces<V: ContactSpace>(
     let particle_bounds: Vec<usize> = (0..n).step_by(chunk).chain([n]).collect();
     let pair_bounds: Vec<usize> = particle_bounds
         .iter()
-        .map(|&b| first.partition_point(|&i| (i as usize) < b))
+        .map(|&b| constants.first.partition_point(|&i| (i as usize) < b))
         .collect();
+    let block_bounds: Vec<usize> = std::iter::once(0)
+        .chain(pair_bounds.windows(2).scan(0, |blocks, pairs| {
+            *blocks += (pairs[1] - pairs[0]).div_ceil(BLOCK);
+            Some(*blocks)
+        }))
+        .collect();
+    constants.lay_out_may_touch(chunk, &pair_bounds, &block_bounds, &list.history);
     let near = &mut wall_history.near;
     let near_bounds: Vec<usize> = particle_bounds
         .iter()
         .map(|&b| near.partition_point(|e| (e.i as usize) < b))
         .collect();
     let (bodies, force, torque) = Bodies::split(p);
+    let PairConstants {
+        first,
+        second,
+        kinds,
+        kind,
+        may_touch,
+        ..
+    } = &mut *constants;
     let inp = RowInputs {
         model,
         dt,
         walls: &walls.walls,
         p: bodies,
         first,
-        second: &constants.second,
-        constants: &constants.constants,
+        second,
+        kinds,
+        kind,
         record_ends: events.record_ends,
         record_gains: events.record_area_gains,
     };
@@ -482,16 +623,18 @@ pub(super) fn contact_forces<V: ContactSpace>(
         .zip(split_at_bounds(&mut *force, &particle_bounds))
         .zip(split_at_bounds(&mut *torque, &particle_bounds))
         .zip(split_at_bounds(near, &near_bounds))
+        .zip(split_at_bounds(may_touch, &block_bounds))
         .zip(particle_bounds.windows(2))
         .zip(pair_bounds.windows(2))
         .collect::<Vec<_>>()
         .into_par_iter()
         .with_min_len(thread_share(particle_bounds.len() - 1))
         .map(
-            |((((((history, pair_force), force), torque), near), rows), pairs)| {
+            |(((((((history, pair_force), force), torque), near), may_touch), rows), pairs)| {
                 let mut out = RowOutputs {
                     base: rows[0],
                     history,
+                    may_touch,
                     pair_force,
                     force,
                     torque,
@@ -561,5 +704,85 @@ fn cross_chunk_forces<V: ContactSpace>(
         }
         (-f).add_to_space(&mut force[j - start]);
         V::spin_add_to_space(arm * radius[j], &mut torque[j - start]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contact::HertzMindlinParams;
+
+    /// Pair constants by kind: on a row of spheres 1 um apart, of two species (different
+    /// stiffness) and two radii, each listed pair's kind holds, bit for bit, the constants of
+    /// its own pair, and pairs alike share one kind: species a-a, a-b (= b-a), b-b and a-a with
+    /// radii 50 and 80 um are the row's four kinds among its six pairs.
+    #[test]
+    fn each_pair_gets_the_constants_of_its_own_kind() {
+        let material = |name: &str, youngs_modulus: f64| Material {
+            name: name.into(),
+            youngs_modulus,
+            poisson_ratio: 0.3,
+            density: 1500.0,
+            friction: 0.3,
+            work_function: 5.0,
+        };
+        let species = SpeciesTable {
+            species: ["a", "b"]
+                .iter()
+                .zip([1e9, 3e9])
+                .map(|(&name, e)| Species {
+                    name: name.into(),
+                    material: material(name, e),
+                    radius: 5e-5,
+                })
+                .collect(),
+        };
+        let row = [
+            (0, 5e-5),
+            (0, 5e-5),
+            (0, 5e-5),
+            (1, 5e-5),
+            (1, 5e-5),
+            (0, 5e-5),
+            (0, 8e-5),
+        ];
+        let mut p = Particles::default();
+        let mut x = 0.0;
+        for (id, &(s, r)) in row.iter().enumerate() {
+            x += r;
+            p.push(
+                id as u64,
+                s,
+                &species.species[s as usize],
+                r,
+                DVec3::new(x, 0.0, 0.0),
+            );
+            x += r + 1e-6;
+        }
+        let params = HertzMindlinParams {
+            restitution: Some(0.9),
+            tangential_damping_ratio: 1.0,
+        };
+        let model = ContactModel::new(&params, &species, &Walls::default());
+        let mut list = NeighbourList::new(1e-5);
+        list.rebuild(&p);
+        let mut constants = PairConstants::default();
+        constants.update(&model, &list, &p);
+        assert_eq!(constants.first, [0, 1, 2, 3, 4, 5], "neighbours only");
+        for (k, (&i, &j)) in constants.first.iter().zip(&constants.second).enumerate() {
+            let (i, j) = (i as usize, j as usize);
+            let (ri, rj, mi, mj) = (p.radius[i], p.radius[j], p.mass[i], p.mass[j]);
+            let own = ContactConstants::new(
+                &model.pair[p.species[i] as usize * 2 + p.species[j] as usize],
+                ri * rj / (ri + rj),
+                mi * mj / (mi + mj),
+            );
+            assert_eq!(
+                constants.kinds[constants.kind[k] as usize].bits(),
+                own.bits()
+            );
+        }
+        assert_eq!(constants.kind, [0, 0, 1, 2, 1, 3]);
+        assert_eq!(constants.kinds.len(), 4);
     }
 }

@@ -22,9 +22,9 @@ use super::walls::{WallContactHistory, WallPair};
 /// index of its set: a bed of a few species and radii has a few sets, so the pass streams 4
 /// bytes per pair instead of 40 (docs/PERFORMANCE.md, "The 3D contact pass: pair constants by
 /// kind, touching pairs by mask"). The members are a checked copy of the list's: at every
-/// update, each pair (i, j) is checked to have i < j < `particles` (the first members ascend by construction: the
-/// rows are walked in order), which is what lets the contact kernel index the particle arrays
-/// without bounds checks (see `contact_rows`).
+/// update, each pair (i, j) is checked to have i < j < `particles` (the first members ascend by
+/// construction: the rows are walked in order), which is what lets the contact kernel index the
+/// particle arrays without bounds checks (see `contact_rows`).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct PairConstants {
     /// The distinct constants of the listed pairs, in order of first appearance.
@@ -45,8 +45,8 @@ pub struct PairConstants {
     /// built and then to the block's touching pairs by each pass: a pair apart whose bit is
     /// clear has nothing to book, so the pass skips it.
     may_touch: Vec<u64>,
-    /// The contact-pass chunk length `may_touch` was laid out for (0: not yet).
-    may_touch_chunk: usize,
+    /// Whether `may_touch` is laid out for the current list (cleared by each update).
+    may_touch_laid_out: bool,
 }
 
 impl PairConstants {
@@ -88,19 +88,19 @@ impl PairConstants {
         }
         self.particles = n;
         self.build = list.builds;
-        self.may_touch_chunk = 0;
+        self.may_touch_laid_out = false;
     }
 
-    /// Lays `may_touch` out for chunks of `chunk` particles whose pairs start at `pair_bounds`
-    /// (blocks from `block_bounds`), from the histories `history`, unless it already is.
+    /// Lays `may_touch` out for the contact-pass chunks whose pairs start at `pair_bounds`
+    /// (blocks from `block_bounds`), from the histories `history`, unless it already is (the
+    /// chunks are a function of the particle count, which an update follows).
     fn lay_out_may_touch(
         &mut self,
-        chunk: usize,
         pair_bounds: &[usize],
         block_bounds: &[usize],
         history: &[PairHistory],
     ) {
-        if self.may_touch_chunk == chunk {
+        if self.may_touch_laid_out {
             return;
         }
         self.may_touch.clear();
@@ -112,7 +112,7 @@ impl PairConstants {
                     u64::from(history[k].max_area > 0.0) << b;
             }
         }
-        self.may_touch_chunk = chunk;
+        self.may_touch_laid_out = true;
     }
 }
 
@@ -590,7 +590,7 @@ pub(super) fn contact_forces<V: ContactSpace>(
             Some(*blocks)
         }))
         .collect();
-    constants.lay_out_may_touch(chunk, &pair_bounds, &block_bounds, &list.history);
+    constants.lay_out_may_touch(&pair_bounds, &block_bounds, &list.history);
     let near = &mut wall_history.near;
     let near_bounds: Vec<usize> = particle_bounds
         .iter()
